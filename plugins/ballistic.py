@@ -46,6 +46,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sim_server.core import kernel as K
+from sim_server.core.kernel import fmax, fmin, jit
+
 PERSON_AREA_M2 = 0.36  # [m²] projected area of a standing person (RCC 321)
 VEHICLE_AREA_M2 = 49.0  # [m²] plan area of the vehicle (7 m x 7 m)
 
@@ -208,38 +211,27 @@ class BallisticTable:
 
     def lookup(self, alt_m: np.ndarray | float, speed: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
         """Horizontal travel [m] and fall time [s] in still air from altitude ``alt_m`` [m] at horizontal
-        speed ``speed`` [m/s] (broadcast together); altitude <= 0 gives (0, 0)."""
-        cfg = self.config
+        speed ``speed`` [m/s] (broadcast together); altitude <= 0 gives (0, 0). NaN counts as 0."""
         h, v = np.broadcast_arrays(np.asarray(alt_m, dtype=float), np.asarray(speed, dtype=float))
-        # NaN -> 0 (np.where is several times cheaper than np.nan_to_num on small arrays)
-        h = np.where(np.isnan(h), 0.0, h)
-        v = np.abs(v)
-        v = np.where(np.isnan(v), 0.0, v)
-        hc = np.clip(h, 0.0, cfg.h_max_m)
-        fs = np.sqrt(hc) / self.s_step
-        i = np.minimum(fs.astype(np.intp), cfg.n_h - 2)
-        a = fs - i
-        fv = v / self.v_step
-        j = np.minimum(fv.astype(np.intp), cfg.n_v - 2)
-        b = fv - j  # > 1 above v_max: linear extrapolation
+        shape = h.shape
+        h = np.ascontiguousarray(h).reshape(-1)
+        v = np.ascontiguousarray(v).reshape(-1)
+        dist = np.empty(h.shape)
+        tf = np.empty(h.shape)
+        _lookup(h, v, self.distance, self.t_fall, self._dxdh_top, self._dtdh_top, self.s_step, self.v_step,
+                float(self.config.h_max_m), dist, tf)
+        return dist.reshape(shape), tf.reshape(shape)
 
-        def bilinear(tab: np.ndarray) -> np.ndarray:
-            return (
-                tab[i, j] * (1 - a) * (1 - b)
-                + tab[i + 1, j] * a * (1 - b)
-                + tab[i, j + 1] * (1 - a) * b
-                + tab[i + 1, j + 1] * a * b
-            )
-
-        dist = bilinear(self.distance)
-        tf = bilinear(self.t_fall)
-        above = np.maximum(h - cfg.h_max_m, 0.0)
-        if np.any(above > 0):
-            dxdh = self._dxdh_top[j] * (1 - b) + self._dxdh_top[j + 1] * b
-            dtdh = self._dtdh_top[j] * (1 - b) + self._dtdh_top[j + 1] * b
-            dist = dist + above * dxdh
-            tf = tf + above * dtdh
-        return np.maximum(dist, 0.0), np.maximum(tf, 0.0)
+    def slot_impacts(self, F: np.ndarray, slots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Impact points (ix, iy) [m] of simulation slots ``slots`` if they fell now, from the core's slot
+        matrix ``F`` (``SlotState.f``): altitude, air speed along the heading vector (hx, hy), position
+        and wind; the same point as :meth:`impact` with fewer operations."""
+        s = np.ascontiguousarray(slots, dtype=np.int64)
+        ix = np.empty(len(s))
+        iy = np.empty(len(s))
+        _slot_impacts(F, s, self.distance, self.t_fall, self._dxdh_top, self._dtdh_top, self.s_step, self.v_step,
+                      float(self.config.h_max_m), ix, iy)
+        return ix, iy
 
     def impact(
         self,
@@ -270,14 +262,12 @@ def casualty_probability(
 ) -> tuple[np.ndarray, np.ndarray]:
     """(P_c, P_p): P_p = clip(A_c/A_bin, 0, 1), P_c = 1 - (1 - P_p)^N for N = ``people`` (>= 0, real)."""
     n = np.asarray(people, dtype=float)
-    n = np.maximum(np.where(np.isnan(n), 0.0, n), 0.0)
     if not bin_area_m2 > 0:
         raise ValueError(f"bin_area_m2 must be positive, got {bin_area_m2}")
-    p_p = np.full_like(n, min(max(float(casualty_area_m2) / float(bin_area_m2), 0.0), 1.0))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        p_c = -np.expm1(n * np.log1p(-p_p))  # 1 - (1 - P_p)^N, accurate for small P_p
-    p_c = np.where(n > 0, p_c, 0.0)
-    return np.clip(p_c, 0.0, 1.0), p_p
+    p = min(max(float(casualty_area_m2) / float(bin_area_m2), 0.0), 1.0)
+    p_c = np.empty(n.shape)
+    _casualty(np.ascontiguousarray(n).reshape(-1), p, p_c.reshape(-1))
+    return p_c, np.full_like(n, p)
 
 
 def population_penalty(p_c: np.ndarray | float, p_p: np.ndarray | float, b: float = 0.001) -> np.ndarray:
@@ -286,3 +276,76 @@ def population_penalty(p_c: np.ndarray | float, p_p: np.ndarray | float, b: floa
         raise ValueError(f"b must be positive, got {b}")
     x = np.clip(np.asarray(p_c, dtype=float) * np.asarray(p_p, dtype=float), 0.0, 1.0)
     return -np.log1p(x / b) / math.log1p(1.0 / b)
+
+
+# ====================================================================================== compiled loops
+
+
+@jit
+def _bilinear(tab, i, j, a, b):
+    return (tab[i, j] * (1 - a) * (1 - b) + tab[i + 1, j] * a * (1 - b) + tab[i, j + 1] * (1 - a) * b
+            + tab[i + 1, j + 1] * a * b)
+
+
+@jit
+def _lookup_at(hh, vv, distance, t_fall, dxdh_top, dtdh_top, s_step, v_step, h_max, above_any):
+    """Travel and fall time of one body (NaN altitude or speed counts as 0; above h_max: the table's top
+    plus the constant-velocity fall from there, applied when ``above_any``, as the whole batch is)."""
+    n_h, n_v = distance.shape
+    if hh != hh:
+        hh = 0.0
+    vv = abs(vv)
+    if vv != vv:
+        vv = 0.0
+    fs = math.sqrt(fmin(fmax(hh, 0.0), h_max)) / s_step
+    i = min(int(fs), n_h - 2)
+    a = fs - i
+    fv = vv / v_step
+    j = min(int(fv), n_v - 2)
+    b = fv - j  # > 1 above v_max: linear extrapolation
+    d = _bilinear(distance, i, j, a, b)
+    tf = _bilinear(t_fall, i, j, a, b)
+    if above_any:
+        above = fmax(hh - h_max, 0.0)
+        d = d + above * (dxdh_top[j] * (1 - b) + dxdh_top[j + 1] * b)
+        tf = tf + above * (dtdh_top[j] * (1 - b) + dtdh_top[j + 1] * b)
+    return fmax(d, 0.0), fmax(tf, 0.0)
+
+
+@jit
+def _lookup(h, v, distance, t_fall, dxdh_top, dtdh_top, s_step, v_step, h_max, out_d, out_t):
+    above_any = False
+    for k in range(h.size):
+        if h[k] - h_max > 0:  # NaN compares false, as the NaN -> 0 altitude would
+            above_any = True
+            break
+    for k in range(h.size):
+        out_d[k], out_t[k] = _lookup_at(h[k], v[k], distance, t_fall, dxdh_top, dtdh_top, s_step, v_step, h_max,
+                                        above_any)
+
+
+@jit
+def _slot_impacts(F, slots, distance, t_fall, dxdh_top, dtdh_top, s_step, v_step, h_max, out_x, out_y):
+    above_any = False
+    for k in range(slots.size):
+        if F[K.ALT, slots[k]] - h_max > 0:
+            above_any = True
+            break
+    for k in range(slots.size):
+        s = slots[k]
+        d, tf = _lookup_at(F[K.ALT, s], F[K.TAS, s], distance, t_fall, dxdh_top, dtdh_top, s_step, v_step, h_max,
+                           above_any)
+        out_x[k] = F[K.X, s] + d * F[K.HX, s] + F[K.WIND_X, s] * tf
+        out_y[k] = F[K.Y, s] + d * F[K.HY, s] + F[K.WIND_Y, s] * tf
+
+
+@jit
+def _casualty(n, p, out):
+    lg = math.log1p(-p)
+    for k in range(n.size):
+        x = n[k]
+        if x != x:
+            x = 0.0
+        x = fmax(x, 0.0)
+        c = -math.expm1(x * lg) if x > 0 else 0.0  # 1 - (1 - P_p)^N, accurate for small P_p
+        out[k] = fmin(fmax(c, 0.0), 1.0)

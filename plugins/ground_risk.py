@@ -57,12 +57,8 @@ def hour_of_day(sim) -> float:
 
 def casualty_at(sim, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(P_c, P_p) of slots ``s`` if they fell from where they are now."""
-    st = sim.state
     d = _data(sim)
-    # BallisticTable.impact with the air velocity along the heading unit vector (hx, hy): same point, fewer ops
-    dist, t_fall = d["table"].lookup(st.alt[s], st.tas[s])
-    ix = st.x[s] + dist * st.hx[s] + st.wind_x[s] * t_fall
-    iy = st.y[s] + dist * st.hy[s] + st.wind_y[s] * t_fall
+    ix, iy = d["table"].slot_impacts(sim.state.f, s)
     people = d["raster"].people(ix, iy, hour_of_day(sim))
     return casualty_probability(people, sim.config.ground_risk.casualty_area_m2, d["raster"].bin_area_m2)
 
@@ -89,7 +85,8 @@ def spawn(sim, s: np.ndarray) -> None:
 def terminal(sim, s: np.ndarray) -> None:
     from sim_server.core import terminal as T
 
-    falls = s[np.isin(sim.state.terminal[s], (T.OUT_OF_ENERGY, T.LOSS_OF_CONTROL))]
+    c = sim.state.terminal[s]
+    falls = s[(c == T.OUT_OF_ENERGY) | (c == T.LOSS_OF_CONTROL)]  # np.isin costs 10x more on a few slots
     _set(sim, falls)
 
 

@@ -1,4 +1,5 @@
-"""Shared by the loss_of_control and nofly plugins: where hazards go at reset, and their stack commands."""
+"""Shared by the loss_of_control and nofly plugins: where hazards go at reset, and their stack commands
+(the per-step check is the core's compiled ``kernel.hazard_check``)."""
 
 from __future__ import annotations
 
@@ -110,22 +111,3 @@ def command(sim, kind: int, args: list[str]) -> str:
             raise
         raise StackError(f"{name}: bad arguments {args}: usage NAME lat,lon[,sigma] | node | DEL [i] | "
                          f"MOVE i,lat,lon | VEL i,vx[m/s],vy[m/s] | LIST") from None
-
-
-def near_and_field(sim, kind: int) -> tuple[np.ndarray, np.ndarray]:
-    """Flying slots within the hazard radius of a ``kind`` hazard, and P_H of that kind at each."""
-    st = sim.state
-    hz = sim.hazards
-    live = hz.on & (hz.kind == kind)
-    s = sim.active_slots
-    if len(s) == 0 or not live.any():
-        return np.zeros(0, dtype=np.int64), np.zeros(0)
-    cols = np.flatnonzero(live.any(axis=0))
-    ep = st.ep[s]
-    c = hz.xy[ep][:, cols] if hz.on.shape[0] > 1 else hz.xy[0, cols][None, :, :]
-    on = live[ep][:, cols] if hz.on.shape[0] > 1 else live[0, cols][None, :]
-    ex = st.x[s, None] - c[:, :, 0]
-    ey = st.y[s, None] - c[:, :, 1]
-    r = sim.config.hazards.radius_m
-    s = s[(on & (ex * ex + ey * ey < r * r)).any(axis=1)]
-    return s, hz.field(st.ep[s], st.x[s], st.y[s], kind=kind)

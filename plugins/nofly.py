@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from sim_server.core import kernel as K
 from sim_server.core import terminal as T
 from sim_server.core.errors import StackError
 from sim_server.core.hazards import NOFLY
@@ -24,12 +25,16 @@ def reset(sim) -> None:
     hazard_placement.place(sim, NOFLY, sim.config.hazards.nofly)
 
 
+_NO_DRAWS = np.zeros(0)
+
+
 def update(sim) -> None:
     st = sim.state
-    s, ph = hazard_placement.near_and_field(sim, NOFLY)
-    hit = s[ph > sim.config.hazards.nofly_beta]
-    st.hazard_code[s] = np.maximum(st.hazard_code[s], 1)
-    st.hazard_code[hit] = 2
+    hz = sim.hazards
+    buf = np.empty(st.n, dtype=np.int64)
+    n = K.hazard_check(st.f, st.i, st.c, st.b, hz.xy, hz.sigma, hz.on, hz.kind, NOFLY, float(sim.config.hazards.radius_m),
+                       _NO_DRAWS, float(sim.config.hazards.nofly_beta), buf)
+    hit = buf[:n]
     polys = _polys(sim)
     if polys:
         a = sim.active_slots

@@ -1,3 +1,3 @@
 """aamcm simulator: the pure simulation core (``sim_server.core``) and the zenoh server shell around it."""
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"

@@ -28,6 +28,7 @@ from protocol import (
     encode,
 )
 from sim_server.core.errors import AamcmError
+from sim_server.core.kernel import NUMERICS
 from sim_server.core.scenario import load_scenario
 from sim_server.episode import build_config, scenario_ref
 
@@ -86,6 +87,7 @@ class ControlVerbs:
             "sim": self.sim_id,
             "schema_version": SCHEMA_VERSION,
             "version": sim_server.__version__,
+            "numerics": NUMERICS,
             "mode": self.mode,
             "speed": self.opts.speed,
             "paused": self.paused,

@@ -53,6 +53,7 @@ from protocol.zenoh_config import BLOCK, make_config
 from sim_server.control_verbs import ControlVerbs
 from sim_server.core.actions import UNSET
 from sim_server.core.errors import ConfigError
+from sim_server.core.kernel import NUMERICS
 from sim_server.core.metrics import flight_records
 from sim_server.core.scenario import Scenario, load_scenario
 from sim_server.core.simulation import EpisodeSpec, Simulation
@@ -230,6 +231,7 @@ class SimServer(InboundMessages, ControlVerbs):
             "energy": list(self.sim.config.energy.initial_kwh),
             "plugins": [p.name for p in self.sim.plugins],
             "version": sim_server.__version__,
+            "numerics": NUMERICS,
         }
 
     def _publish_reset(self) -> None:

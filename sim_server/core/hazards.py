@@ -1,11 +1,14 @@
-"""Hazard regions and their field P_H(x, y) = exp(−d²/2σ²) (SPEC §3), per episode, vectorised.
+"""Hazard regions and their field P_H(x, y) = exp(−d²/2σ²) (docs/model.md), per episode.
 
-The core owns the arrays; the loss_of_control and nofly plugins place, move and check them.
+The core owns the arrays; the loss_of_control and nofly plugins place, move and check them. The field is
+evaluated by the compiled kernel (``kernel.field_at``), the same code the observation uses.
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+from . import kernel as K
 
 LOSS_OF_CONTROL = 0
 NOFLY = 1
@@ -55,45 +58,28 @@ class HazardSet:
 
     def field(self, ep: np.ndarray, px: np.ndarray, py: np.ndarray, kind: int | None = None) -> np.ndarray:
         """max over the episode's hazards of P_H at points (px, py); ``ep`` (S,), points (S, K) or (S,)."""
-        live = self.on if kind is None else self.on & (self.kind == kind)
-        cols = np.flatnonzero(live.any(axis=0))  # only the hazard columns in use somewhere
-        if len(cols) == 0:
-            return np.zeros(np.shape(px))
-        squeeze = np.ndim(px) == 1
-        px2 = px[:, None] if squeeze else px
-        py2 = py[:, None] if squeeze else py
-        if self.on.shape[0] == 1:  # one episode: broadcast instead of gathering per slot
-            on = live[0, cols][None, None, :]
-            cx, cy = self.xy[0, cols, 0], self.xy[0, cols, 1]
-            inv = (-0.5 / self.sigma[0, cols] ** 2)[None, None, :]
-            d2 = (px2[:, :, None] - cx) ** 2 + (py2[:, :, None] - cy) ** 2
-        else:
-            on = live[ep][:, cols][:, None, :]
-            c = self.xy[ep][:, cols]  # (S, H', 2)
-            inv = (-0.5 / self.sigma[ep][:, cols] ** 2)[:, None, :]
-            d2 = (px2[:, :, None] - c[:, None, :, 0]) ** 2 + (py2[:, :, None] - c[:, None, :, 1]) ** 2
-        e = np.exp(d2 * inv) * on
-        val = e[:, :, 0]
-        for h in range(1, len(cols)):  # faster than .max(axis=2) over a short last axis
-            val = np.maximum(val, e[:, :, h])
-        return val[:, 0] if squeeze else val
+        px = np.asarray(px, dtype=np.float64)
+        py = np.asarray(py, dtype=np.float64)
+        squeeze = px.ndim == 1
+        px2 = np.ascontiguousarray(px[:, None] if squeeze else px)
+        py2 = np.ascontiguousarray(py[:, None] if squeeze else py)
+        out = np.empty(px2.shape)
+        K.field_points(self.xy, self.sigma, self.on, self.kind, -1 if kind is None else int(kind),
+                       self._episodes(ep, len(px2)), px2, py2, out)
+        return out[:, 0] if squeeze else out
 
     def near_any(self, ep: np.ndarray, x: np.ndarray, y: np.ndarray, radius: float) -> np.ndarray:
         """Indices of points (S,) within ``radius`` + FIELD_CUTOFF_SIGMA·σ of some hazard of their episode."""
-        cols = np.flatnonzero(self.on.any(axis=0))
-        if len(cols) == 0:
-            return np.zeros(0, dtype=np.int64)
-        if self.on.shape[0] == 1:
-            on = self.on[0, cols][None, :]
-            c = self.xy[0, cols][None, :, :]
-            lim = (radius + FIELD_CUTOFF_SIGMA * self.sigma[0, cols])[None, :]
-        else:
-            on = self.on[ep][:, cols]
-            c = self.xy[ep][:, cols]
-            lim = radius + FIELD_CUTOFF_SIGMA * self.sigma[ep][:, cols]
-        ex = x[:, None] - c[:, :, 0]
-        ey = y[:, None] - c[:, :, 1]
-        return np.flatnonzero((on & (ex * ex + ey * ey < lim * lim)).any(axis=1))
+        x = np.ascontiguousarray(x, dtype=np.float64)
+        out = np.empty(len(x), dtype=np.int64)
+        n = K.near_points(self.xy, self.sigma, self.on, self.kind, self._episodes(ep, len(x)), x,
+                          np.ascontiguousarray(y, dtype=np.float64), float(radius), FIELD_CUTOFF_SIGMA, out)
+        return out[:n]
+
+    def _episodes(self, ep: np.ndarray, n: int) -> np.ndarray:
+        if self.on.shape[0] == 1:  # one episode: every point is in it
+            return np.zeros(n, dtype=np.int64)
+        return np.ascontiguousarray(ep, dtype=np.int64).reshape(n)
 
     def nearest(self, ep: np.ndarray, x: np.ndarray, y: np.ndarray, kind: int) -> tuple[np.ndarray, np.ndarray]:
         """Distance [m] to the nearest hazard of ``kind`` and its P_H, for points (S,)."""

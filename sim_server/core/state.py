@@ -1,97 +1,85 @@
-"""Per-aircraft state as flat numpy arrays over slots (episode-major), growing when aircraft are created.
+"""Per-aircraft state as flat arrays over slots (episode-major), growing when aircraft are created.
 
 A *slot* is one aircraft of one episode: slot ``s`` belongs to episode ``ep[s]``. The fleet of episode b
 occupies slots ``b*N .. b*N+N-1``; aircraft created by the stack are appended at the end. Each slot flies
 its aircraft's flights one after the other.
+
+The fields are stored by dtype in four matrices, one row per field (``f`` float64, ``i`` int64, ``c`` int8,
+``b`` bool; the layout is declared in :mod:`sim_server.core.kernel`, whose compiled loops index them), and
+each field is also an attribute: a 1-D view of its row (``state.x is state.f[kernel.X]``). Write fields in
+place (``state.x[s] = ...``); rebinding one (``state.x = ...``) would detach it from the matrix and is
+refused.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-MODE_ROUTE = 0  # follow the route arrays (planned route, or a reroute)
-MODE_HEADING = 1  # hold / turn towards hdg_cmd
+from .kernel import BOOL_FIELDS, F64_FIELDS, I8_FIELDS, I64_FIELDS, MODE_HEADING, MODE_ROUTE
 
-# (name, dtype, fill) of every per-slot array; routes are 2-D/3-D and handled apart.
-_FIELDS: tuple[tuple[str, type, float], ...] = (
-    ("active", bool, False),
-    ("ep", np.int64, 0),
-    ("flight", np.int64, -1),  # global flight-table row being flown, -1 = none
-    ("next_flight", np.int64, -1),  # next row this slot will fly, -1 = none left
-    ("free_at", np.float64, -np.inf),  # sim time the slot landed / ended [s]
-    ("x", np.float64, 0.0),
-    ("y", np.float64, 0.0),
-    ("alt", np.float64, 0.0),
-    ("hdg", np.float64, 0.0),  # [deg] synced from (hx, hy) at every decision boundary
-    ("hx", np.float64, 0.0),  # heading unit vector, east component (physics works on vectors: no trig)
-    ("hy", np.float64, 1.0),  # heading unit vector, north component
-    ("cmd_x", np.float64, 0.0),  # unit vector of hdg_cmd
-    ("cmd_y", np.float64, 1.0),
-    ("turn_cos", np.float64, 1.0),  # cos / sin of the largest heading change in one physics step
-    ("turn_sin", np.float64, 0.0),
-    ("wp_x", np.float64, 0.0),  # the route waypoint being flown to = route_xy[route_i]
-    ("wp_y", np.float64, 0.0),
-    ("tgt_x", np.float64, 0.0),  # the target vertiport's position
-    ("tgt_y", np.float64, 0.0),
-    ("tas", np.float64, 0.0),  # [m/s]
-    ("tas_cmd", np.float64, 0.0),
-    ("tas_cruise", np.float64, 0.0),  # the flight's cruise TAS; tas_cmd drops below it on approach
-    ("accel", np.float64, 0.0),  # [m/s^2]
-    ("vtype", np.int64, 0),
-    ("vmax", np.float64, 1.0),
-    ("vmin", np.float64, 0.0),
-    ("turn_rate", np.float64, 6.0),  # [deg/s]
-    ("accel_max", np.float64, 1.5),
-    ("energy", np.float64, 0.0),  # [kWh]
-    ("power", np.float64, 0.0),  # [kW] base power x life-cycle factor
-    ("fail_t", np.float64, np.inf),  # sim time of battery failure [s]
-    ("mode", np.int8, MODE_ROUTE),
-    ("turn_cmd", np.float64, 0.0),  # [deg per decision step]
-    ("hdg_cmd", np.float64, 0.0),
-    ("origin", np.int64, 0),
-    ("destination", np.int64, 0),
-    ("target", np.int64, 0),  # vertiport currently flown to
-    ("left_origin", bool, False),
-    ("route_n", np.int64, 0),
-    ("route_i", np.int64, 0),
-    ("leg_from_x", np.float64, 0.0),
-    ("leg_from_y", np.float64, 0.0),
-    ("wind_x", np.float64, 0.0),  # [m/s] towards east
-    ("wind_y", np.float64, 0.0),  # [m/s] towards north
-    ("p_casualty", np.float64, 0.0),
-    ("p_people", np.float64, 0.0),
-    ("hazard_code", np.int8, 0),  # this step: 0 clear, 1 within radius, 2 within radius and P_H > beta
-    ("terminal", np.int8, -1),  # terminal state code reached this step, -1 = none
-    ("t_spawn", np.float64, 0.0),
-    ("k_spawn", np.int64, 0),  # decision step of spawn
-    ("t_end", np.float64, 0.0),
-    ("n_actions", np.int64, 0),
-    ("reward_sum", np.float64, 0.0),
-    ("last_action", np.int8, -1),
+__all__ = ["FIELD_NAMES", "MODE_HEADING", "MODE_ROUTE", "SlotState"]
+
+# (matrix attribute, dtype, fields) of the four groups
+_GROUPS: tuple[tuple[str, type, tuple[tuple[str, object], ...]], ...] = (
+    ("f", np.float64, F64_FIELDS),
+    ("i", np.int64, I64_FIELDS),
+    ("c", np.int8, I8_FIELDS),
+    ("b", np.bool_, BOOL_FIELDS),
 )
+# (name, dtype, fill) of every per-slot field; routes are 2-D/3-D and handled apart.
+_FIELDS: tuple[tuple[str, type, object], ...] = tuple(
+    (name, dtype, fill) for _, dtype, fields in _GROUPS for name, fill in fields
+)
+FIELD_NAMES = frozenset(name for name, _, _ in _FIELDS)
 
 
 class SlotState:
     """All per-slot arrays, as attributes. ``route_xy`` (S, W, 2) and ``route_rem`` (S, W) hold routes."""
 
     def __init__(self, n_slots: int, route_capacity: int) -> None:
-        self.n = 0
+        object.__setattr__(self, "n", 0)
         self.route_capacity = route_capacity
-        for name, dtype, fill in _FIELDS:
-            setattr(self, name, np.full(0, fill, dtype=dtype))
+        for attr, dtype, fields in _GROUPS:
+            object.__setattr__(self, attr, np.zeros((len(fields), 0), dtype=dtype))
         self.route_xy = np.zeros((0, route_capacity, 2))
         self.route_rem = np.zeros((0, route_capacity))
+        self._views()
         self.grow(n_slots)
+
+    def _views(self) -> None:
+        for attr, _, fields in _GROUPS:
+            m = getattr(self, attr)
+            for row, (name, _) in enumerate(fields):
+                object.__setattr__(self, name, m[row])
+
+    def __setattr__(self, name: str, value) -> None:
+        if name in FIELD_NAMES or name in ("f", "i", "c", "b"):
+            raise AttributeError(f"SlotState.{name} is a view of the slot matrices: write it in place "
+                                 f"(state.{name}[...] = value)")
+        object.__setattr__(self, name, value)
 
     def grow(self, k: int) -> np.ndarray:
         """Append ``k`` empty slots; return their indices."""
-        for name, dtype, fill in _FIELDS:
-            setattr(self, name, np.concatenate([getattr(self, name), np.full(k, fill, dtype=dtype)]))
+        n = self.n
+        for attr, dtype, fields in _GROUPS:
+            old = getattr(self, attr)
+            new = np.empty((len(fields), n + k), dtype=dtype)
+            new[:, :n] = old
+            new[:, n:] = np.array([fill for _, fill in fields], dtype=dtype)[:, None]
+            object.__setattr__(self, attr, new)
         self.route_xy = np.concatenate([self.route_xy, np.zeros((k, self.route_capacity, 2))])
         self.route_rem = np.concatenate([self.route_rem, np.zeros((k, self.route_capacity))])
-        new = np.arange(self.n, self.n + k)
-        self.n += k
-        return new
+        object.__setattr__(self, "n", n + k)
+        self._views()
+        return np.arange(n, n + k)
+
+    def __getstate__(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if k not in FIELD_NAMES}
+
+    def __setstate__(self, d: dict) -> None:
+        for k, v in d.items():
+            object.__setattr__(self, k, v)
+        self._views()
 
     def snapshot(self) -> dict[str, np.ndarray]:
         """Copies of every array (for determinism checks and verification)."""

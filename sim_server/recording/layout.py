@@ -44,7 +44,7 @@ META_RECORDING = "aamcm.recording"
 META_RUN = "aamcm.run"
 META_RESET = "aamcm.reset"
 
-RESET_FIELDS = ("config", "seed", "day", "task", "scenario", "plugins", "version")
+RESET_FIELDS = ("config", "seed", "day", "task", "scenario", "plugins", "version", "numerics")
 """Fields of a reset event's ``data`` (and of the ``aamcm.run`` / ``aamcm.reset`` metadata)."""
 
 RESET_INFO_FIELDS = (*RESET_FIELDS, "energy")

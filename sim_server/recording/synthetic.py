@@ -85,8 +85,9 @@ def hazard_list(sim: Simulation, episode: int = 0) -> list[dict[str, Any]]:
 
 def reset_data(sim: Simulation, *, scenario: str | None = None, version: str | None = None) -> dict[str, Any]:
     """``data`` of the ``reset`` event, as the server sends it: ``{config, seed, day, task, scenario,
-    energy, plugins, version}`` — everything ``aamcm verify`` needs to re-simulate."""
+    energy, plugins, version, numerics}`` — everything ``aamcm verify`` needs to re-simulate."""
     from sim_server import __version__
+    from sim_server.core.kernel import NUMERICS
 
     cfg = sim.config
     e = sim.episodes[0]
@@ -99,6 +100,7 @@ def reset_data(sim: Simulation, *, scenario: str | None = None, version: str | N
         "energy": list(cfg.energy.initial_kwh),
         "plugins": [p.name for p in sim.plugins],
         "version": version or __version__,
+        "numerics": NUMERICS,
     }
 
 

@@ -257,8 +257,9 @@ def compare_outcome(recorded: Outcome, expected: Outcome, tolerance: float = 0.0
 
 class _Segment:
     def __init__(self, index: int, data: dict[str, Any], message: RecordedMessage | None, scenarios: dict,
-                 warnings: list[str]) -> None:
+                 warnings: list[str], tolerance: float = 0.0) -> None:
         from sim_server import __version__
+        from sim_server.core.kernel import NUMERICS
         from sim_server.core.config import SimConfig
         from sim_server.core.errors import ConfigError
         from sim_server.core.scenario import load_scenario
@@ -285,6 +286,14 @@ class _Segment:
         ver = data.get("version")
         if ver is not None and ver != __version__:
             warnings.append(f"{where}: recorded with aamcm {ver}, re-simulated with {__version__}")
+        numerics = data.get("numerics", 1)  # recordings before the compiled kernel carry none: the numpy core
+        if numerics != NUMERICS:
+            why = (f"{where}: recorded with aamcm {ver or '(unknown version)'}, whose core rounds differently "
+                   f"(numerics {numerics}; this aamcm {__version__} has {NUMERICS}, docs/recording.md)")
+            if tolerance == 0:
+                raise RecordingError(f"{why}: verify it with aamcm {ver or 'of that version'}, or with --tolerance "
+                                     f"1e-4 here")
+            warnings.append(why)
         plugins = data.get("plugins")
         if plugins is not None and sorted(str(x).lower() for x in plugins) != sorted(x.lower() for x in cfg.plugins):
             warnings.append(f"{where}: plugins {plugins} differ from the config's {list(cfg.plugins)}")
@@ -342,7 +351,7 @@ class Verifier:
                 "before the sim, or record from the server with `aamcm sim --record FILE`)")
         try:
             if start is not None:
-                self.seg = _Segment(0, dict(start), None, self.scenarios, res.warnings)
+                self.seg = _Segment(0, dict(start), None, self.scenarios, res.warnings, self.tolerance)
                 res.segments += 1
             for m in rec.messages:
                 self._message(m)
@@ -366,7 +375,8 @@ class Verifier:
             return
         if isinstance(msg, Event) and msg.kind == "reset":
             self._close_segment()
-            self.seg = _Segment(self.result.segments, dict(msg.data), m, self.scenarios, self.result.warnings)
+            self.seg = _Segment(self.result.segments, dict(msg.data), m, self.scenarios, self.result.warnings,
+                                 self.tolerance)
             self.result.segments += 1
             return
         seg = self.seg

@@ -162,3 +162,22 @@ def test_bad_config_in_the_reset_is_a_clear_error(rec_path, tmp_path):
 
     with pytest.raises(RecordingError, match="config"):
         verify_recording(rewrite(rec_path, tmp_path / "badcfg.mcap", edit))
+
+
+def test_a_recording_of_the_numpy_core_is_refused_naming_its_version(rec_path, tmp_path, capsys):
+    """Recordings made before the compiled kernel carry no ``numerics`` (their core rounded transcendental
+    functions differently): exact verification is refused with one line naming the version; with a
+    tolerance they are checked."""
+    def edit(kind, msg):
+        if isinstance(msg, Event) and msg.kind == "reset":
+            del msg.data["numerics"]
+            msg.data["version"] = "0.1.0"
+            return True
+        return False
+
+    old = rewrite(rec_path, tmp_path / "numpy_core.mcap", edit)
+    assert main(["verify", str(old)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "aamcm 0.1.0" in err[0] and "numerics 1" in err[0], err
+    assert main(["verify", "--tolerance", "1e-4", str(old)]) == 0
+    assert capsys.readouterr().out.splitlines()[0] == "identical"
