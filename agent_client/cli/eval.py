@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from sim_server.core.days import evaluation_days
 from sim_server.core.tasks import TASKS
 
 MAX_CHUNK_DAYS = 25  # episodes per batched simulation (memory ~ chunk × fleet slots; speed flattens beyond)
@@ -109,9 +110,18 @@ def parse_args(args: argparse.Namespace) -> dict[str, Any]:
         kind, _ = parse_kind(spec)
         if kind not in kinds:
             raise ValueError(f"unknown agent kind {kind!r}; available: {', '.join(sorted(kinds))}")
-        make_agent(spec, AgentContext(scenario, task))  # options and checkpoints fail here, not in a worker
+        agent = make_agent(spec, AgentContext(scenario, task))  # options and checkpoints fail here, not in a worker
+        check_held_out(spec, getattr(agent, "trained_on", []), evaluation_days(days, seed))
     return {"task": task, "days": days, "workers": workers, "seed": seed, "energy": energy, "window_h": window_h,
             "chunk": chunk, "agents": agents, "scenario": args.scenario, "out": Path(args.out)}
+
+
+def check_held_out(spec: str, trained_on: list, flown: Any) -> None:
+    """Refuse an agent whose checkpoint was trained or selected on any of the days this evaluation flies."""
+    for r in trained_on:
+        if r.overlaps(flown):
+            raise ValueError(f"{spec}: its checkpoint was trained on {r}, which overlaps the evaluation's {flown}; "
+                             f"evaluate on other days (--seed) or retrain on the training stream")
 
 
 def chunk_days(days: int, n_agents: int, workers: int, chunk: int | None = None) -> int:

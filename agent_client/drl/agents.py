@@ -74,6 +74,7 @@ class PolicyAgent(Agent):
         super().__init__(context, checkpoint)
         self.device = torch.device(device)
         self.info: dict[str, Any] = {}
+        self.trained_on: list = []
         if policy is None:
             if not checkpoint:
                 raise ConfigError(f"{self.kind} needs a checkpoint: --kind {self.kind}:PATH/best.pt")
@@ -82,6 +83,9 @@ class PolicyAgent(Agent):
                 raise ConfigError(f"{checkpoint} holds a {ckpt.get('algo')!r} policy, not {self.algo!r}")
             policy = policy_from_checkpoint(ckpt, self.device)
             self.info = {k: ckpt.get(k) for k in ("task", "iteration", "eval_score")}
+            from .train import checkpoint_days
+
+            self.trained_on = checkpoint_days(ckpt)  # DayRanges; aamcm eval refuses overlapping days
             if ckpt.get("task") and ckpt["task"] != context.task:
                 log.info("%s: checkpoint trained on %s, flying %s", self.kind, ckpt["task"], context.task)
         self.policy = policy

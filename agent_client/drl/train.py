@@ -37,6 +37,7 @@ from typing import Any
 
 import numpy as np
 
+from sim_server.core.days import DayRange, training_days, validation_days
 from sim_server.core.scenario import Scenario, load_scenario
 from sim_server.core.simulation import EpisodeSpec, Simulation
 from sim_server.core.tasks import TASKS, task_config
@@ -65,6 +66,11 @@ class TrainArgs:
     """run folder (checkpoints, metrics.csv, learning_curve.png)"""
     iterations: int = 20_000
     """training iterations per task (paper: 20,000)"""
+    task_iterations: dict[str, int] = field(default_factory=dict)
+    """iterations of a named task instead of ``iterations``, e.g. ``{"T1": 50, "T5": 600}``"""
+    task_minutes: dict[str, float] = field(default_factory=dict)
+    """wall-clock budget [min] of a named task: the task ends (final evaluation, checkpoints) at the first
+    iteration past it, even before its iterations are done; bounds the run's wall time"""
     episodes: int = 40
     """parallel episodes stepped together in one simulation (paper: 40 parallel simulations)"""
     eval_every: int = 1000
@@ -72,7 +78,8 @@ class TrainArgs:
     eval_days: int = 10
     """traffic days flown by each evaluation (paper: 10)"""
     train_days: int = 40
-    """traffic days 0..N-1 episodes are drawn from (paper: 40); evaluation flies the days after them"""
+    """training episodes are drawn from the first N days of the training stream (paper: 40 days); the
+    evaluations inside training fly the validation stream (sim_server/core/days.py), never an evaluation day"""
     seed: int = 0
     """seed of the traffic days, the networks and every random draw of the run"""
     device: str = "cpu"
@@ -91,6 +98,21 @@ class TrainArgs:
     """write last.pt every this many iterations (and at every evaluation and at the end of a task)"""
     progress: bool = True
     """show a tqdm progress bar"""
+    tensorboard: bool = True
+    """also write the metrics as TensorBoard scalars under ``DIR/tb`` (same names as metrics.csv)"""
+    command: str = ""
+    """the command line that started the run (recorded in every checkpoint)"""
+
+    def iterations_of(self, task: str) -> int:
+        return int(self.task_iterations.get(task, self.iterations))
+
+    def minutes_of(self, task: str) -> float | None:
+        m = self.task_minutes.get(task)
+        return None if m is None else float(m)
+
+    def day_ranges(self) -> tuple[DayRange, DayRange]:
+        """(training days, validation days) of this run."""
+        return training_days(self.train_days, self.seed), validation_days(self.eval_days, self.seed)
 
     def sim_overrides(self) -> dict[str, Any]:
         o: dict[str, Any] = {"record_tracks": False}
@@ -116,6 +138,16 @@ def check_args(args: TrainArgs) -> None:
     for name in ("iterations", "episodes", "eval_every", "eval_days", "train_days", "rolling", "save_every"):
         if int(getattr(args, name)) < 1:
             raise ValueError(f"{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
+    for what, table in (("iterations", args.task_iterations), ("minutes", args.task_minutes)):
+        for t, v in table.items():
+            if t not in args.tasks:
+                raise ValueError(f"--{what} names task {t!r}, which is not in the curriculum {','.join(args.tasks)}")
+            if not (float(v) > 0 and math.isfinite(float(v))):
+                raise ValueError(f"--{what} for {t} must be > 0, got {v}")
+    try:
+        args.day_ranges()
+    except ValueError as e:
+        raise ValueError(f"--train-days/--eval-days: {e}") from None
     if args.threads < 0:
         raise ValueError(f"threads must be >= 0, got {args.threads}")
     if args.device not in ("cpu", "cuda") and not args.device.startswith("cuda:"):
@@ -312,6 +344,9 @@ def train(args: TrainArgs, algo_args: Any = None) -> dict[str, Any]:
     algo_args = algo_args if algo_args is not None else make_algo_args(args.algo)
     out = Path(args.out)
     if (out / "train.json").exists() and any((out / t / "last.pt").exists() for t in args.tasks):
+        if is_finished(out):
+            raise ValueError(f"{out} already holds a finished training run; evaluate it "
+                             f"(aamcm eval --agents {args.algo}:{out}/{args.tasks[-1]}/best.pt) or use another --out")
         raise ValueError(f"{out} already holds a training run; use --resume {out} or another --out")
     write_run_file(args, algo_args)
     metrics = out / "metrics.csv"
@@ -345,7 +380,10 @@ def _run(args: TrainArgs, algo_args: Any) -> dict[str, Any]:
     learner = getattr(mod, ALGOS[args.algo][1])(algo_args, args.device, args.seed)
     writer = MetricsWriter(out / "metrics.csv", mod.METRICS)
     scenario = load_scenario(task_config(args.tasks[0], **args.sim_overrides()).scenario)
-    eval_days = list(range(args.train_days, args.train_days + args.eval_days))
+    train_range, val_range = args.day_ranges()
+    eval_days = list(range(val_range.start, val_range.stop))
+    provenance_base = {"command": args.command, "commit": _git_commit(), "training_days": train_range.as_dict(),
+                       "validation_days": val_range.as_dict()}
     summary: dict[str, Any] = {}
 
     # where the run stands: finished tasks, then the one to (re)start from its last.pt (or afresh)
@@ -361,7 +399,7 @@ def _run(args: TrainArgs, algo_args: Any) -> dict[str, Any]:
             break
         summary[task] = _task_summary(state)
         state, start = None, i + 1
-    done_iters = start * args.iterations + (int(state["iteration"]) if state else 0)
+    done_iters = sum(args.iterations_of(t) for t in args.tasks[:start]) + (int(state["iteration"]) if state else 0)
     global_it = done_iters
     wall0 = time.perf_counter() - wall_before
     t_prev = args.tasks[start - 1] if start > 0 else None
@@ -373,8 +411,9 @@ def _run(args: TrainArgs, algo_args: Any) -> dict[str, Any]:
 
     writer.truncate(keep)
 
-    bar = tqdm(total=len(args.tasks) * args.iterations, initial=done_iters, desc=args.algo, unit="it",
-               disable=not args.progress, dynamic_ncols=True)
+    bar = tqdm(total=sum(args.iterations_of(t) for t in args.tasks), initial=done_iters, desc=args.algo,
+               unit="it", disable=not args.progress, dynamic_ncols=True)
+    board = _tensorboard(out) if args.tensorboard else None
     try:
         for ti in range(start, len(args.tasks)):
             task = args.tasks[ti]
@@ -387,6 +426,7 @@ def _run(args: TrainArgs, algo_args: Any) -> dict[str, Any]:
                 rng.bit_generator.state = state["stepper_rng"]
                 torch.set_rng_state(state["torch_rng"])
                 it0, best, best_it = int(state["iteration"]), float(state["best_score"]), int(state["best_iteration"])
+                task_wall0 = float(state.get("task_wall_s", 0.0))
                 rolling = deque([float(x) for x in state["rolling"]], maxlen=args.rolling)
                 init_from = state.get("init_from")
                 log.info("resuming %s at iteration %d", task, it0)
@@ -399,11 +439,14 @@ def _run(args: TrainArgs, algo_args: Any) -> dict[str, Any]:
                 if init_from is not None:
                     init_from["digest"] = weights_digest(learner.weights())  # what the learner now holds
                 it0, best, best_it = 0, -math.inf, -1
+                task_wall0 = 0.0
                 rolling = deque(maxlen=args.rolling)
             state = None
-            stepper = FleetStepper(cfg, seed=args.seed, days=range(args.train_days), n_episodes=args.episodes,
-                                   rng=rng, scenario=scenario)
-            for it in range(it0, args.iterations):
+            stepper = FleetStepper(cfg, seed=args.seed, days=range(train_range.start, train_range.stop),
+                                   n_episodes=args.episodes, rng=rng, scenario=scenario)
+            n_iter, budget_s = args.iterations_of(task), args.minutes_of(task)
+            task_t0 = time.perf_counter() - task_wall0
+            for it in range(it0, n_iter):
                 t0 = time.perf_counter()
                 steps0, upd0 = learner.env_steps, learner.updates
                 m = learner.iterate(stepper)
@@ -422,7 +465,12 @@ def _run(args: TrainArgs, algo_args: Any) -> dict[str, Any]:
                     "charts/sps": (learner.env_steps - steps0) / dt, "charts/ups": (learner.updates - upd0) / dt,
                     **m,
                 }
-                is_last = it + 1 == args.iterations
+                task_wall = time.perf_counter() - task_t0
+                out_of_time = budget_s is not None and task_wall >= 60.0 * budget_s
+                is_last = it + 1 == n_iter or out_of_time
+                if out_of_time and it + 1 < n_iter:
+                    log.info("%s: wall-clock budget of %.1f min spent at iteration %d of %d", task, budget_s, it + 1,
+                             n_iter)
                 evaluated = (it + 1) % args.eval_every == 0 or is_last
                 if evaluated:
                     score, n_flights = evaluate(learner.policy, args.algo, cfg, scenario, args.seed, eval_days,
@@ -431,7 +479,9 @@ def _run(args: TrainArgs, algo_args: Any) -> dict[str, Any]:
                     row["charts/eval_flights"] = n_flights
                     if score > best:  # keep a checkpoint only when the evaluation improves (paper)
                         best, best_it = score, it + 1
-                        ck = best_checkpoint(learner, args, algo_args, mod, task, it + 1, score, init_from)
+                        prov = {**provenance_base, "wall_s": round(time.perf_counter() - wall0, 1),
+                                "task_wall_s": round(task_wall, 1)}
+                        ck = best_checkpoint(learner, args, algo_args, mod, task, it + 1, score, init_from, prov)
                         save_checkpoint(ck, tdir / "best.pt")
                 row["charts/best_eval"] = best if best > -math.inf else math.nan
                 row["wall_s"] = round(time.perf_counter() - wall0, 3)
@@ -442,17 +492,72 @@ def _run(args: TrainArgs, algo_args: Any) -> dict[str, Any]:
                         "finished": is_last, "learner": learner.state_dict(), "best_score": best,
                         "best_iteration": best_it, "rolling": list(rolling), "init_from": init_from,
                         "stepper_rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
-                        "wall_s": row["wall_s"], "train_args": asdict(args),
+                        "wall_s": row["wall_s"], "task_wall_s": round(task_wall, 3), "train_args": asdict(args),
                     }, tdir / "last.pt")
+                if board is not None:
+                    for k, v in row.items():
+                        if "/" in k and isinstance(v, (int, float)) and math.isfinite(float(v)):
+                            board.add_scalar(k, float(v), global_it)
                 bar.update(1)
-                bar.set_postfix(task=task, ret=f"{row['charts/rolling_return']:.3f}",
-                                best=f"{best:.3f}" if best > -math.inf else "-")
+                bar.set_postfix_str(f"{task} it {it + 1}/{n_iter} return {row['charts/rolling_return']:.3f} best eval "
+                                    + (f"{best:.3f}" if best > -math.inf else "-"))
+                if is_last:
+                    break
             summary[task] = {"best_eval": best, "best_iteration": best_it, "init_from": init_from}
             plot_learning_curve(out / "metrics.csv", out / "learning_curve.png", f"{args.algo} curriculum")
             t_prev = task
     finally:
         bar.close()
+        if board is not None:
+            board.close()
     return summary
+
+
+def _tensorboard(out: Path) -> Any:
+    """A TensorBoard SummaryWriter under ``DIR/tb`` (CleanRL's layout), or None if tensorboard is missing."""
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError:  # tensorboard is in the drl extra; training goes on without it
+        log.warning("tensorboard is not installed: metrics go to metrics.csv only (pip install tensorboard)")
+        return None
+    return SummaryWriter(str(out / "tb"))
+
+
+def _git_commit() -> str:
+    """The commit the code runs from (``+dirty`` if the tree has changes), or ``unknown`` outside a checkout."""
+    import subprocess
+
+    here = Path(__file__).resolve().parent
+    try:
+        rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=10)
+        if rev.returncode != 0:
+            return "unknown"
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=here,
+                               capture_output=True, text=True, timeout=10).stdout.strip()
+        return rev.stdout.strip() + ("+dirty" if dirty else "")
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def is_finished(run_dir: str | Path) -> bool:
+    """True if every task of the run in ``run_dir`` has finished (its last.pt says so)."""
+    args, _ = read_run_file(run_dir)
+    for t in args.tasks:
+        last = Path(run_dir) / t / "last.pt"
+        if not last.exists() or not load_checkpoint_file(last).get("finished"):
+            return False
+    return True
+
+
+def checkpoint_days(ckpt: dict[str, Any]) -> list[DayRange]:
+    """The traffic days a checkpoint's policy was trained and selected on (training and validation streams).
+    Checkpoints written before the day streams trained on days 0..train_days-1 and validated on the days after."""
+    prov = ckpt.get("provenance") or {}
+    if "training_days" in prov:
+        return [DayRange.from_dict(prov["training_days"]), DayRange.from_dict(prov["validation_days"])]
+    ta = ckpt.get("train_args") or {}
+    seed, n, e = int(ta.get("seed", 0)), int(ta.get("train_days", 40)), int(ta.get("eval_days", 10))
+    return [DayRange(seed, 0, n), DayRange(seed, n, n + e)]
 
 
 def _transfer_weights(out: Path, prev: str, device: str) -> tuple[dict[str, Any] | None, dict[str, Any] | None]:
@@ -472,13 +577,14 @@ def _transfer_weights(out: Path, prev: str, device: str) -> tuple[dict[str, Any]
 
 
 def best_checkpoint(learner: Any, args: TrainArgs, algo_args: Any, mod: Any, task: str, iteration: int,
-                    score: float, init_from: dict[str, Any] | None = None) -> dict[str, Any]:
+                    score: float, init_from: dict[str, Any] | None = None,
+                    provenance: dict[str, Any] | None = None) -> dict[str, Any]:
     """The content of ``best.pt``: the policy (what agents load), every network (what the next task starts
     from), the Args, the task and the evaluation score."""
     return {"format": CHECKPOINT_FORMAT, "algo": args.algo, "task": task, "iteration": iteration,
             "eval_score": score, "eval_metric": "reached_vertiport", "model": mod.model_kwargs(algo_args),
             "policy": learner.policy.state_dict(), "weights": learner.weights(), "args": asdict(algo_args),
-            "train_args": asdict(args), "init_from": init_from}
+            "train_args": asdict(args), "init_from": init_from, "provenance": provenance or {}}
 
 
 def _task_summary(last: dict[str, Any]) -> dict[str, Any]:

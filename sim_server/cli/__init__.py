@@ -61,6 +61,7 @@ def main(argv: list[str] | None = None) -> int:
     for mod in mods.values():
         mod.add_parser(sub)
     args = parser.parse_args(argv)
+    args.argv = list(sys.argv[1:] if argv is None else argv)  # the command line as given (recorded by train)
     if args.verbose:
         logging.getLogger().setLevel(logging.DEBUG if args.verbose > 1 else logging.INFO)
     if not args.command:

@@ -1,0 +1,106 @@
+"""Held-out days: training, validation and evaluation fly disjoint day streams; checkpoints record theirs and
+``aamcm eval`` refuses a checkpoint trained on the days it is asked to fly. Also what a run folder records
+(provenance, TensorBoard scalars) and how ``aamcm train`` treats a finished run."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from agent_client.drl.train import checkpoint_days, load_checkpoint_file
+from sim_server.cli import main
+from sim_server.core.days import TRAINING_START, VALIDATION_START, DayRange, evaluation_days, training_days
+from tests.drl.drlkit import TINY_NET
+
+ROOT = Path(__file__).resolve().parents[2]
+QUICK = ["--episodes", "2", "--eval-days", "1", "--window-h", "0.25", "--fleet", "10", "--no-progress"]
+HP = [x for k, v in {**TINY_NET, "num_steps": 16, "minibatch_size": 256}.items() for x in ("--hp", f"{k}={v}")]
+
+
+def test_day_streams_are_disjoint() -> None:
+    train, val = training_days(40, 0), DayRange(0, VALIDATION_START, VALIDATION_START + 10)
+    ev = evaluation_days(100, 0)
+    assert not train.overlaps(ev) and not val.overlaps(ev) and not train.overlaps(val)
+    assert DayRange(0, 0, 40).overlaps(ev)
+    assert not DayRange(1, 0, 40).overlaps(ev)  # another traffic seed is another day
+    with pytest.raises(ValueError, match="1..1000000 days"):
+        training_days(2_000_000, 0)
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("held_out") / "run"
+    rc = main(["train", "--algo", "d2mav-a", "--tasks", "T1,T2", "--iterations", "5,T1=2", "--minutes", "T2=1e-6",
+               "--eval-every", "2", "--train-days", "3", "--out", str(out), *QUICK, *HP])
+    assert rc == 0
+    return out
+
+
+def test_checkpoint_records_days_command_commit_and_wall_time(run) -> None:
+    ck = load_checkpoint_file(run / "T1" / "best.pt")
+    prov = ck["provenance"]
+    assert prov["training_days"] == {"seed": 0, "start": TRAINING_START, "stop": TRAINING_START + 3}
+    assert prov["validation_days"] == {"seed": 0, "start": VALIDATION_START, "stop": VALIDATION_START + 1}
+    assert prov["command"].startswith("aamcm train --algo d2mav-a --tasks T1,T2 --iterations 5,T1=2")
+    assert prov["commit"] and prov["wall_s"] >= 0
+    assert checkpoint_days(ck) == [training_days(3, 0), DayRange(0, VALIDATION_START, VALIDATION_START + 1)]
+
+
+def test_per_task_iterations_and_wall_budget(run) -> None:
+    t1 = load_checkpoint_file(run / "T1" / "last.pt")
+    t2 = load_checkpoint_file(run / "T2" / "last.pt")
+    assert t1["iteration"] == 2 and t1["finished"]
+    # T2 had 5 iterations but a budget far below one iteration: it ends (evaluated, finished) after the first
+    assert t2["iteration"] == 1 and t2["finished"] and (run / "T2" / "best.pt").is_file()
+
+
+def test_tensorboard_scalars_beside_metrics_csv(run) -> None:
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    files = list((run / "tb").glob("events.out.tfevents.*"))
+    assert files
+    acc = EventAccumulator(str(run / "tb"))
+    acc.Reload()
+    tags = set(acc.Tags()["scalars"])
+    assert {"charts/rolling_return", "charts/eval_reached_vertiport", "losses/policy_loss"} <= tags
+    assert len(acc.Scalars("charts/sps")) == 3  # one per iteration (2 of T1, 1 of T2)
+
+
+def _aamcm(*argv: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "sim_server.cli", *argv], cwd=ROOT, capture_output=True, text=True,
+                          timeout=120, env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"})
+
+
+def test_finished_run_is_reported(run) -> None:
+    r = _aamcm("train", "--resume", str(run), "--no-progress")
+    assert r.returncode == 0 and "finished training run" in r.stdout
+    r = _aamcm("train", "--algo", "d2mav-a", "--tasks", "T1,T2", "--out", str(run), *QUICK)
+    assert r.returncode == 2 and "already holds a finished training run" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_eval_accepts_held_out_and_refuses_overlapping_checkpoint(run, tmp_path) -> None:
+    import torch
+
+    base = ["eval", "--task", "T1", "--days", "2", "--workers", "1", "--window-h", "0.1", "--no-progress",
+            "--no-figures"]
+    ok = _aamcm(*base, "--agents", f"d2mav-a:{run / 'T2' / 'best.pt'}", "--out", str(tmp_path / "ok"))
+    assert ok.returncode == 0, ok.stderr
+    ck = load_checkpoint_file(run / "T2" / "best.pt")
+    ck["provenance"]["training_days"] = {"seed": 0, "start": 1, "stop": 41}  # trained on evaluation days 1..40
+    torch.save(ck, tmp_path / "leaky.pt")
+    bad = _aamcm(*base, "--agents", f"d2mav-a:{tmp_path / 'leaky.pt'}", "--out", str(tmp_path / "bad"))
+    assert bad.returncode == 2
+    assert "overlaps the evaluation's days 0..1 of seed 0" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "bad" / "results.json").exists()
+    # another traffic seed flies other days: accepted
+    other = _aamcm(*base, "--seed", "1", "--agents", f"d2mav-a:{tmp_path / 'leaky.pt'}", "--out", str(tmp_path / "o"))
+    assert other.returncode == 0, other.stderr
+    # a checkpoint from before the day streams trained on days 0..train_days-1: refused too
+    del ck["provenance"]
+    torch.save(ck, tmp_path / "legacy.pt")
+    legacy = _aamcm(*base, "--agents", f"d2mav-a:{tmp_path / 'legacy.pt'}", "--out", str(tmp_path / "legacy"))
+    assert legacy.returncode == 2 and "trained on days 0..2 of seed 0" in legacy.stderr
