@@ -77,6 +77,9 @@ class TrainArgs:
     """full evaluation every this many iterations, and after the last (paper: 1,000)"""
     eval_days: int = 10
     """traffic days flown by each evaluation (paper: 10)"""
+    eval_placement: str = "busiest"
+    """hazard placement of those evaluations: ``busiest``, the static field of ``aamcm eval`` (flown on validation
+    days), or ``random_node`` as in training"""
     train_days: int = 40
     """training episodes are drawn from the first N days of the training stream (paper: 40 days); the
     evaluations inside training fly the validation stream (sim_server/core/days.py), never an evaluation day"""
@@ -148,6 +151,8 @@ def check_args(args: TrainArgs) -> None:
         args.day_ranges()
     except ValueError as e:
         raise ValueError(f"--train-days/--eval-days: {e}") from None
+    if args.eval_placement not in ("busiest", "random_node"):
+        raise ValueError(f"eval placement must be busiest or random_node, got {args.eval_placement!r}")
     if args.threads < 0:
         raise ValueError(f"threads must be >= 0, got {args.threads}")
     if args.device not in ("cpu", "cuda") and not args.device.startswith("cuda:"):
@@ -420,6 +425,8 @@ def _run(args: TrainArgs, algo_args: Any) -> dict[str, Any]:
             tdir = out / task
             tdir.mkdir(parents=True, exist_ok=True)
             cfg = task_config(task, **args.sim_overrides())
+            # validation flies the evaluation's static hazard placement (on validation days, never evaluation days)
+            val_cfg = task_config(task, **{**args.sim_overrides(), "hazards.placement": args.eval_placement})
             rng = np.random.default_rng(np.random.SeedSequence([args.seed, ti, 7]))
             if state is not None:  # resume inside this task
                 learner.load_state_dict(state["learner"])
@@ -473,7 +480,7 @@ def _run(args: TrainArgs, algo_args: Any) -> dict[str, Any]:
                              n_iter)
                 evaluated = (it + 1) % args.eval_every == 0 or is_last
                 if evaluated:
-                    score, n_flights = evaluate(learner.policy, args.algo, cfg, scenario, args.seed, eval_days,
+                    score, n_flights = evaluate(learner.policy, args.algo, val_cfg, scenario, args.seed, eval_days,
                                                 args.device)
                     row["charts/eval_reached_vertiport"] = score
                     row["charts/eval_flights"] = n_flights
