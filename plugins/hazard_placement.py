@@ -6,14 +6,14 @@ from functools import lru_cache
 
 import numpy as np
 
-from sim_server.core.errors import StackError
+from sim_server.core.errors import ConfigError, StackError
 from sim_server.core.hazards import KIND_NAMES
 
 
 @lru_cache(maxsize=8)
-def busiest_node(scenario, routes, demand_key: float) -> int:
-    """The network node (not a vertiport) that the most nominal traffic flies over, weighting each
-    vertiport pair's route by its gravity-model demand — where the paper's evaluation put the hazard."""
+def traffic_load(scenario, routes, demand_key: float) -> np.ndarray:
+    """Per scenario node, the share of nominal flights whose planned route passes over it: each vertiport
+    pair's route weighted by its gravity-model demand (weights sum to 1); vertiports themselves get -1."""
     from sim_server.core.config import TrafficConfig
     from sim_server.core.traffic import demand_matrix
 
@@ -29,7 +29,30 @@ def busiest_node(scenario, routes, demand_key: float) -> int:
     for k, nid in enumerate(scenario.node_ids):
         if nid in vps:
             load[k] = -1.0
-    return int(load.argmax())
+    load.setflags(write=False)
+    return load
+
+
+def vertiport_clearance(scenario) -> np.ndarray:
+    """Per scenario node, the distance to the nearest vertiport [m]."""
+    xy = np.asarray(scenario.node_xy, dtype=float)
+    vp = np.asarray(scenario.vertiport_xy, dtype=float)
+    return np.hypot(xy[:, None, 0] - vp[None, :, 0], xy[:, None, 1] - vp[None, :, 1]).min(axis=1)
+
+
+@lru_cache(maxsize=8)
+def busiest_node(scenario, routes, demand_key: float, reach_m: float) -> int:
+    """The evaluation field's node: among the network nodes with no vertiport closer than ``reach_m``
+    (the hazard radius plus a margin), the one that the most nominal traffic flies over — where the
+    paper's evaluation put the hazard, without trapping a vertiport inside it (docs/model.md,
+    "Evaluation hazard placement")."""
+    load = traffic_load(scenario, routes, demand_key)
+    clear = vertiport_clearance(scenario) >= reach_m
+    network = load >= 0.0
+    if not (clear & network).any():
+        raise ConfigError(f"hazards.placement = busiest: no network node of scenario {scenario.name!r} lies "
+                          f"{reach_m:.0f} m or more from every vertiport (lower hazards.placement_margin_m)")
+    return int(np.where(clear & network, load, -np.inf).argmax())
 
 
 def network_nodes(scenario) -> np.ndarray:
@@ -48,7 +71,8 @@ def place(sim, kind: int, count: int) -> None:
         rng = np.random.default_rng(np.random.SeedSequence([episode.seed, episode.day, STREAM_HAZARD, kind]))
         for _ in range(count):
             if cfg.placement == "busiest" and kind == 0:
-                node = busiest_node(sim.scenario, sim.routes, sim.config.traffic.gravity_distance_km)
+                node = busiest_node(sim.scenario, sim.routes, sim.config.traffic.gravity_distance_km,
+                                    cfg.placement_reach_m)
             else:
                 node = int(rng.choice(nodes))
             x, y = sim.scenario.node_xy[node]

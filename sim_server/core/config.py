@@ -63,9 +63,22 @@ class HazardConfig:
     """How many no-fly zones to place at reset."""
     placement: str = "random_node"
     """``random_node`` (training: a random corridor-network node) or ``busiest`` (evaluation: the node
-    the most nominal traffic flies over, held static) — SPEC §3, paper's evaluation."""
+    the most nominal traffic flies over among those with no vertiport within ``placement_reach_m``, held
+    static; docs/model.md, "Evaluation hazard placement")."""
+    placement_margin_m: float = 500.0
+    """Clearance beyond ``radius_m`` that the ``busiest`` placement keeps from every vertiport [m]. 500 m equals
+    the landing distance d_goal, so no vertiport's landing disc touches the field's reach, and it covers the
+    worst turn-away at spawn: heading straight at the centre at the top initial speed (65 kn) and the widest
+    turn (6 °/s, radius ≈ 320 m) the closest approach stays beyond 1,000 m when the spawn point is
+    ≥ √(1000² + 2·1000·320) ≈ 1,280 m from the centre, plus one 5 s decision step flown before the turn
+    (≈ 190 m while accelerating): ≈ 1,470 m < 1,500 m."""
     max_hazards: int = 8
     """Capacity of the hazard arrays per episode."""
+
+    @property
+    def placement_reach_m(self) -> float:
+        """No vertiport may lie this close to the ``busiest`` evaluation field's centre [m]: radius + margin."""
+        return self.radius_m + self.placement_margin_m
 
 
 @dataclass(frozen=True)
@@ -170,6 +183,8 @@ class SimConfig:
             raise ConfigError(f"energy range must satisfy 0 < lo <= hi, got {lo}-{hi} kWh")
         if self.traffic.fleet_size < 1:
             raise ConfigError(f"fleet_size must be >= 1, got {self.traffic.fleet_size}")
+        if not self.hazards.placement_margin_m >= 0:
+            raise ConfigError(f"hazards.placement_margin_m must be >= 0 m, got {self.hazards.placement_margin_m}")
 
     @property
     def substeps(self) -> int:
