@@ -6,8 +6,12 @@ to the feature table, into
 * the **query**: ownship's scalars of O_t (heading, altitude, acceleration, TAS, E, Ė, P_c, wind) and the
   V_t block (destination bearing/distance/P_H, the ring of hazard probes, P_H at ownship), 9 + 24 = 33;
 * **tokens**, the keys and values: one per route waypoint (Δx, Δy, P_H, distance to destination; N_WPT = 2)
-  and one per vertiport (ρ, θ, P_H; N_VERTIPORTS = 29). Each kind has its own embedding and a learned type
+  and one per vertiport (ρ, θ, P_H), 3 features each from ``VP_SLICE.start`` to the end of the vector: 29
+  on nyc, as many as the scenario has elsewhere. Each kind has its own embedding and a learned type
   embedding is added, so the attention knows which kind a token is.
+
+No parameter's shape depends on the number of tokens (the embeddings act per token, the attention pools
+over them), so a policy trained on nyc's 29 vertiports runs unchanged on a scenario of 3 or 40.
 
 Multi-head attention of the query embedding over the tokens gives a context vector; a token whose features
 are all zero (an idle slot, a missing waypoint or vertiport) is padding and masked out. (So is the token
@@ -31,21 +35,30 @@ QUERY_IDX: tuple[int, ...] = tuple(i for sl in QUERY_SLICES for i in range(sl.st
 WPT_FEATURES = (WPT_SLICE.stop - WPT_SLICE.start) // N_WPT  # 4 per waypoint token
 VP_FEATURES = (VP_SLICE.stop - VP_SLICE.start) // N_VERTIPORTS  # 3 per vertiport token
 TOKEN_KINDS = ("waypoint", "vertiport")
-N_TOKENS = N_WPT + N_VERTIPORTS
+N_TOKENS = N_WPT + N_VERTIPORTS  # on nyc; in general N_WPT + n_vertiport_tokens(obs.shape[1])
+
+
+def n_vertiport_tokens(obs_dim: int) -> int:
+    """Vertiport tokens in an observation vector of ``obs_dim`` features (everything after ``VP_SLICE.start``)."""
+    n, rest = divmod(obs_dim - VP_SLICE.start, VP_FEATURES)
+    if n < 0 or rest:
+        raise ValueError(f"an observation of {obs_dim} features does not end in whole vertiport tokens "
+                         f"({VP_SLICE.start} + {VP_FEATURES} per vertiport)")
+    return n
 
 
 def split_observation(obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """(N, 128) normalised observations -> query (N, 33), waypoint tokens (N, N_WPT, 4), vertiport tokens
-    (N, N_VERTIPORTS, 3)."""
+    """(N, D) normalised observations -> query (N, 33), waypoint tokens (N, N_WPT, 4), vertiport tokens
+    (N, V, 3) with V = (D - VP_SLICE.start) / 3 (29 on nyc, D = 128)."""
     n = obs.shape[0]
     query = torch.cat([obs[:, sl] for sl in QUERY_SLICES], dim=1)
     wpt = obs[:, WPT_SLICE].reshape(n, N_WPT, WPT_FEATURES)
-    vp = obs[:, VP_SLICE].reshape(n, N_VERTIPORTS, VP_FEATURES)
+    vp = obs[:, VP_SLICE.start:].reshape(n, n_vertiport_tokens(obs.shape[1]), VP_FEATURES)
     return query, wpt, vp
 
 
 def padding_mask(wpt: torch.Tensor, vp: torch.Tensor) -> torch.Tensor:
-    """(N, N_TOKENS) bool, True = padding: every feature of the token is zero (waypoints first)."""
+    """(N, N_WPT + V) bool, True = padding: every feature of the token is zero (waypoints first)."""
     return torch.cat([(wpt == 0).all(dim=-1), (vp == 0).all(dim=-1)], dim=1)
 
 
@@ -104,7 +117,8 @@ class AttentionEncoder(nn.Module):
                                  layer_init(nn.Linear(hidden_dim, hidden_dim)), nn.ReLU())
 
     def forward(self, obs: torch.Tensor, pad_mask: torch.Tensor | None = None) -> torch.Tensor:
-        """``obs`` (N, 128) normalised; ``pad_mask`` (N, N_TOKENS) True = ignore (default: all-zero tokens)."""
+        """``obs`` (N, D) normalised (D = 128 on nyc); ``pad_mask`` (N, N_WPT + V) True = ignore (default:
+        all-zero tokens)."""
         query, wpt, vp = split_observation(obs)
         if pad_mask is None:
             pad_mask = padding_mask(wpt, vp)

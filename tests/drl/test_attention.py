@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 
 from agent_client.drl.attention import (
@@ -80,3 +81,27 @@ def test_idle_rows_and_batch_independence() -> None:
         assert torch.isfinite(out).all()
         for i in range(len(x)):
             torch.testing.assert_close(enc(x[i:i + 1])[0], out[i])
+
+
+def test_any_number_of_vertiport_tokens() -> None:
+    """The vertiport tokens are everything after VP_SLICE.start: no parameter depends on their count, so a
+    network built for nyc (29) runs on 3 or 40 vertiports, and extra all-zero tokens change nothing."""
+    from sim_server.core.features import VP_SLICE
+
+    torch.manual_seed(0)
+    enc = AttentionEncoder(embed_dim=16, num_heads=2, hidden_dim=32)
+    assert all(N_VERTIPORTS not in p.shape for p in enc.parameters())
+    gen = torch.Generator().manual_seed(1)
+    for n_vp in (N_VERTIPORTS, 3, 40):
+        x = torch.rand(5, VP_SLICE.start + 3 * n_vp, generator=gen)
+        query, wpt, vp = split_observation(x)
+        assert query.shape == (5, 33) and wpt.shape == (5, N_WPT, 4) and vp.shape == (5, n_vp, 3)
+        assert torch.equal(vp[:, -1], x[:, -3:])
+        assert padding_mask(wpt, vp).shape == (5, N_WPT + n_vp)
+        with torch.no_grad():
+            out = enc(x)
+            assert out.shape == (5, 32) and torch.isfinite(out).all()
+            padded = torch.cat([x, torch.zeros(5, 3 * 4)], dim=1)  # 4 missing vertiports: padding
+            torch.testing.assert_close(enc(padded), out)
+    with pytest.raises(ValueError, match="whole vertiport tokens"):
+        split_observation(torch.zeros(2, VP_SLICE.start + 4))
