@@ -96,6 +96,38 @@ class TokenAttention(nn.Module):
         return self.out_proj(torch.einsum("nht,nthd->nhd", weights, v).reshape(n, d))
 
 
+    def forward_factored(self, query: torch.Tensor, groups: list[tuple[torch.Tensor, nn.Linear, torch.Tensor]],
+                         pad_mask: torch.Tensor) -> torch.Tensor:
+        """:meth:`forward` over tokens given in factored form, without building them.
+
+        Each group is (``hidden`` (N, T_g, d_h), ``linear`` d_h -> d, ``offset`` (d,)) and stands for the
+        tokens ``linear(hidden) + offset``; the groups' tokens are concatenated in order (``pad_mask`` covers
+        them all). The same function as :meth:`forward` on those tokens, up to float rounding, but cheaper:
+        keys and values are linear in the token, so the query is carried into each group's hidden space
+        (u = W₂ᵀ W_kᵀ q per head) and the attention-weighted mean of the hidden vectors is carried back
+        (W_v W₂ h̄ + mass · W_v c) instead of mapping every token through ``linear`` and ``kv_proj``. That
+        is (N·H) small products in place of (N·T) big ones; the key bias adds the same to every score of a
+        head and drops out of the softmax.
+        """
+        n, d = query.shape
+        h, dh = self.num_heads, self.head_dim
+        w_k, w_v = self.kv_proj.weight.view(2, h, dh, d).unbind(0)  # (H, dh, d) each
+        b_v = self.kv_proj.bias[d:].view(h, dh)
+        q = self.q_proj(query).view(n, h, dh) * dh**-0.5
+        u = torch.einsum("nhe,hed->nhd", q, w_k)  # the query in token space, (N, H, d)
+        scores = []
+        for hidden, linear, offset in groups:
+            u_g = u @ linear.weight  # (N, H, d_h)
+            scores.append(u_g @ hidden.transpose(1, 2) + (u @ (linear.bias + offset))[..., None])
+        weights = torch.cat(scores, dim=2).masked_fill(pad_mask[:, None, :], float("-inf")).softmax(dim=-1)
+        mean = torch.zeros_like(u)  # Σ_t w_t · token_t per head, (N, H, d)
+        for w_g, (hidden, linear, offset) in zip(weights.split([g[0].shape[1] for g in groups], dim=2), groups,
+                                                strict=True):
+            mean = mean + (w_g @ hidden) @ linear.weight.T + w_g.sum(dim=2, keepdim=True) * (linear.bias + offset)
+        ctx = torch.einsum("nhd,hed->nhe", mean, w_v) + b_v  # the weights sum to 1: b_v passes once
+        return self.out_proj(ctx.reshape(n, d))
+
+
 class AttentionEncoder(nn.Module):
     """Ownship query attending over waypoint and vertiport tokens; output (N, ``hidden_dim``)."""
 
@@ -123,10 +155,24 @@ class AttentionEncoder(nn.Module):
         if pad_mask is None:
             pad_mask = padding_mask(wpt, vp)
         q = self.query_net(query)
-        tokens = torch.cat([self.wpt_net(wpt) + self.type_embed.weight[0],
-                            self.vp_net(vp) + self.type_embed.weight[1]], dim=1)
+        # Token = second layer of its kind's MLP (linear) + type embedding: given to the attention in that
+        # factored form (TokenAttention.forward_factored), so no (N, T, d) token tensor is ever built.
+        groups = [(torch.relu(net[0](x)), net[2], self.type_embed.weight[i])
+                  for i, (net, x) in enumerate(((self.wpt_net, wpt), (self.vp_net, vp)))]
         # A row with every token masked (an idle slot) would give NaN from the softmax: attend over
         # everything there and zero its context instead.
+        empty = pad_mask.all(dim=1)
+        ctx = self.attn.forward_factored(q, groups, pad_mask & ~empty[:, None]).masked_fill(empty[:, None], 0.0)
+        return self.out(torch.cat([q, ctx], dim=-1))
+
+    def forward_reference(self, obs: torch.Tensor, pad_mask: torch.Tensor | None = None) -> torch.Tensor:
+        """:meth:`forward` the plain way, every token built and projected (for the tests: the same function)."""
+        query, wpt, vp = split_observation(obs)
+        if pad_mask is None:
+            pad_mask = padding_mask(wpt, vp)
+        q = self.query_net(query)
+        tokens = torch.cat([self.wpt_net(wpt) + self.type_embed.weight[0],
+                            self.vp_net(vp) + self.type_embed.weight[1]], dim=1)
         empty = pad_mask.all(dim=1)
         ctx = self.attn(q, tokens, pad_mask & ~empty[:, None]).masked_fill(empty[:, None], 0.0)
         return self.out(torch.cat([q, ctx], dim=-1))

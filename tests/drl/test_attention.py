@@ -105,3 +105,24 @@ def test_any_number_of_vertiport_tokens() -> None:
             torch.testing.assert_close(enc(padded), out)
     with pytest.raises(ValueError, match="whole vertiport tokens"):
         split_observation(torch.zeros(2, VP_SLICE.start + 4))
+
+
+def test_factored_attention_is_the_plain_attention() -> None:
+    """The encoder never builds the (N, T, d) tokens (keys and values are linear in them); its output and
+    gradients are those of the plain computation that does, masked tokens and idle rows included."""
+    torch.manual_seed(0)
+    enc = AttentionEncoder(embed_dim=32, num_heads=4, hidden_dim=32)
+    x = torch.cat([_obs(6), torch.zeros(1, OBS_DIM)])
+    x[0, INDEX["vp03_dist"]:INDEX["vp03_p_hazard"] + 1] = 0.0
+    x[1, INDEX["wpt2_dx"]:INDEX["wpt2_dist_dest"] + 1] = 0.0
+    with torch.no_grad():
+        enc.type_embed.weight.normal_()  # nonzero type embeddings and biases: every term of the algebra counts
+        for p in enc.parameters():
+            if p.ndim == 1:
+                p.normal_(0.0, 0.3)
+    out, ref = enc(x), enc.forward_reference(x)
+    torch.testing.assert_close(out, ref, rtol=1e-5, atol=1e-5)
+    grads = torch.autograd.grad(out.square().sum(), list(enc.parameters()))
+    ref_grads = torch.autograd.grad(ref.square().sum(), list(enc.parameters()))
+    for (name, _), g, r in zip(enc.named_parameters(), grads, ref_grads, strict=True):
+        torch.testing.assert_close(g, r, rtol=1e-4, atol=1e-5, msg=name)

@@ -1,0 +1,169 @@
+"""Throughput of the two DRL learners: gradient updates, samples and collection per second of wall time.
+
+    PYTHONPATH=. python benchmarks/learner_throughput.py [--task T5] [--episodes 4] [--seconds 4] [--repeat 3]
+                                                         [--baseline GIT_REF]
+
+Prints ONE JSON line. One torch thread, default networks and hyper-parameters (``sacd.Args``, ``ppo.Args``),
+the task's traffic on ``--episodes`` episodes stepped together (``FleetStepper``), timed after the first
+departures (``--warmup`` decision steps; T5 at 4 episodes then has ~290 aircraft airborne).
+
+* ``sacd_updates_per_s``: ``SACD.update()`` calls per second, batch 256, on a replay buffer filled by the
+  collection below (critics, actor, temperature, Polyak averaging: everything one update does);
+* ``ppo_samples_per_s``: transitions per second through ``PPO.update`` (``update_epochs`` epochs of
+  ``minibatch_size`` minibatches) on one collected rollout; ``ppo_updates_per_s`` the minibatch steps;
+* ``*_collect_env_steps_per_s``: aircraft transitions per second of ``iterate()`` with the learning part
+  switched off: SACD-A collection samples from the actor (as after ``learning_starts``) into the buffer,
+  D2MAV-A collection is the rollout (policy and value forward, GAE) without ``PPO.update``.
+
+The machine this runs on is shared and noisy, so ``--baseline REF`` measures the code of git ``REF``
+(``git archive`` into a temporary folder) the same way, alternating baseline and current in fresh
+subprocesses ``--repeat`` times, and reports the medians of both and their ratio (``speedup``). Without
+it only the current code is measured. The load average before and after is part of the output.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+KEYS = ("sacd_updates_per_s", "ppo_samples_per_s", "ppo_updates_per_s", "sacd_collect_env_steps_per_s",
+        "ppo_collect_env_steps_per_s")
+
+
+def _timed(fn: Any, seconds: float, min_calls: int = 3) -> tuple[int, float]:
+    """Call ``fn`` until ``seconds`` have passed (at least ``min_calls`` times); (calls, elapsed)."""
+    calls, t0 = 0, time.perf_counter()
+    while calls < min_calls or time.perf_counter() - t0 < seconds:
+        fn()
+        calls += 1
+    return calls, time.perf_counter() - t0
+
+
+def measure(task: str, episodes: int, warmup: int, seconds: float, seed: int) -> dict[str, float]:
+    """One measurement of the code that ``agent_client`` resolves to in this process."""
+    import numpy as np
+    import torch
+
+    from agent_client.drl.experience import FleetStepper
+    from agent_client.drl.ppo import PPO
+    from agent_client.drl.ppo import Args as PPOArgs
+    from agent_client.drl.sacd import SACD
+    from agent_client.drl.sacd import Args as SACDArgs
+    from sim_server.core.actions import NO_ACTION
+    from sim_server.core.tasks import task_config
+
+    torch.set_num_threads(1)
+    cfg = task_config(task)
+
+    def fresh_stepper() -> FleetStepper:
+        st = FleetStepper(cfg, seed=seed, days=range(40), n_episodes=episodes, rng=np.random.default_rng(seed))
+        for _ in range(warmup):
+            st.step(np.full(len(st.slots), NO_ACTION))
+        return st
+
+    out: dict[str, float] = {}
+    # ---- SACD-A: collection with the actor sampling (no learning), then updates on that buffer
+    sacd = SACD(SACDArgs(num_steps=8, learning_starts=10**12, buffer_size=200_000), seed=seed)
+    sacd.updates = 1  # as after learning_starts: actions come from the actor, not uniform
+    st = fresh_stepper()
+    out["airborne"] = float(len(st.slots))
+    sacd.iterate(st)  # warm the kernels
+    e0 = sacd.env_steps
+    _, dt = _timed(lambda: sacd.iterate(st), seconds)
+    out["sacd_collect_env_steps_per_s"] = (sacd.env_steps - e0) / dt
+    sacd.update()
+    n, dt = _timed(sacd.update, seconds)
+    out["sacd_updates_per_s"] = n / dt
+
+    # ---- D2MAV-A: rollout without the update, then the update on one rollout
+    ppo = PPO(PPOArgs(), seed=seed)
+    captured: dict[str, Any] = {}
+    real_update = ppo.update
+
+    def capture(*batch: Any) -> dict[str, float]:
+        captured["batch"] = batch
+        return {}
+
+    ppo.update = capture  # type: ignore[method-assign]
+    st = fresh_stepper()
+    ppo.iterate(st)  # warm-up; keeps a rollout for the update below
+    e0 = ppo.env_steps
+    _, dt = _timed(lambda: ppo.iterate(st), seconds, min_calls=1)
+    out["ppo_collect_env_steps_per_s"] = (ppo.env_steps - e0) / dt
+    batch = captured["batch"]
+    n_rows = len(batch[0])
+    u0 = ppo.updates
+    calls, dt = _timed(lambda: real_update(*batch), seconds, min_calls=1)
+    out["ppo_samples_per_s"] = calls * ppo.args.update_epochs * n_rows / dt
+    out["ppo_updates_per_s"] = (ppo.updates - u0) / dt
+    out["ppo_rollout_rows"] = float(n_rows)
+    return out
+
+
+def _run_worker(pythonpath: Path, a: argparse.Namespace) -> dict[str, float]:
+    env = {**os.environ, "PYTHONPATH": str(pythonpath), "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", "--task", a.task, "--episodes", str(a.episodes),
+           "--warmup", str(a.warmup), "--seconds", str(a.seconds), "--seed", str(a.seed)]
+    res = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False)
+    if res.returncode:
+        raise SystemExit(f"benchmark worker for {pythonpath} failed:\n{res.stderr[-2000:]}")
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--task", default="T5")
+    p.add_argument("--episodes", type=int, default=4)
+    p.add_argument("--warmup", type=int, default=150, help="untimed decision steps first (departures ramp up)")
+    p.add_argument("--seconds", type=float, default=4.0, help="timed seconds per quantity")
+    p.add_argument("--repeat", type=int, default=3)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--baseline", metavar="GIT_REF", help="also measure this commit, alternating with the current code")
+    p.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+    a = p.parse_args()
+    if a.worker:
+        print(json.dumps(measure(a.task, a.episodes, a.warmup, a.seconds, a.seed)))
+        return
+
+    load0 = os.getloadavg()
+    result: dict[str, Any] = {"task": a.task, "episodes": a.episodes, "seconds": a.seconds, "repeat": a.repeat,
+                              "torch_threads": 1}
+    with tempfile.TemporaryDirectory() as tmp:
+        trees = {"current": ROOT}
+        if a.baseline:
+            base = Path(tmp) / "baseline"
+            base.mkdir()
+            archive = subprocess.run(["git", "-C", str(ROOT), "archive", a.baseline], capture_output=True, check=False)
+            if archive.returncode:
+                raise SystemExit(f"cannot read git ref {a.baseline!r}: {archive.stderr.decode().strip()}")
+            subprocess.run(["tar", "-x", "-C", str(base)], input=archive.stdout, check=True)
+            trees = {"baseline": base, "current": ROOT}
+            commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", a.baseline], capture_output=True,
+                                    text=True, check=True).stdout.strip()
+            result["baseline_ref"] = f"{a.baseline} ({commit})"
+        runs: dict[str, list[dict[str, float]]] = {k: [] for k in trees}
+        for _ in range(a.repeat):
+            for name, tree in trees.items():
+                runs[name].append(_run_worker(tree, a))
+    for name, rs in runs.items():
+        med = {k: statistics.median(r[k] for r in rs) for k in rs[0]}
+        target = result if name == "current" else result.setdefault("baseline", {})
+        target.update({k: round(v, 1) for k, v in med.items()})
+        target["range"] = {k: [round(min(r[k] for r in rs), 1), round(max(r[k] for r in rs), 1)] for k in KEYS}
+    if a.baseline:
+        result["speedup"] = {k: round(result[k] / result["baseline"][k], 2) for k in KEYS}
+    result["loadavg_before_after"] = [round(load0[0], 2), round(os.getloadavg()[0], 2)]
+    print(json.dumps(result))
+
+
+if __name__ == "__main__":
+    main()
