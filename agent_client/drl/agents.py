@@ -54,7 +54,7 @@ def policy_from_checkpoint(ckpt: dict[str, Any], device: str | torch.device = "c
     return net.to(device).eval()
 
 
-@torch.no_grad()
+@torch.inference_mode()
 def greedy_actions(policy: nn.Module, obs: np.ndarray, device: torch.device | str = "cpu") -> np.ndarray:
     """argmax_a π(a|s) for normalised observations (n, 128)."""
     if len(obs) == 0:

@@ -147,7 +147,9 @@ class PPO:
         self.reset_optimizers()
 
     def reset_optimizers(self) -> None:
-        self.optimizer = torch.optim.Adam(self.net.parameters(), lr=self.args.learning_rate, eps=self.args.adam_eps)
+        # fused: one kernel per optimiser step instead of a dozen per parameter (the same Adam)
+        self.optimizer = torch.optim.Adam(self.net.parameters(), lr=self.args.learning_rate, eps=self.args.adam_eps,
+                                          fused=True)
 
     @property
     def policy(self) -> ActorCritic:
@@ -156,7 +158,7 @@ class PPO:
     def _t(self, x: np.ndarray) -> torch.Tensor:
         return torch.as_tensor(x, device=self.device)
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def _values(self, obs: np.ndarray) -> np.ndarray:
         return self.net.value(self._t(obs)).cpu().numpy() if len(obs) else np.zeros(0, np.float32)
 
@@ -178,7 +180,7 @@ class PPO:
             slots, obs = stepper.slots, stepper.obs
             actions = np.zeros(0, dtype=np.int64)
             if len(slots):
-                with torch.no_grad():
+                with torch.inference_mode():
                     logits, value = self.net(self._t(obs))
                     dist = torch.distributions.Categorical(logits=logits)
                     act = dist.sample()

@@ -184,10 +184,11 @@ class SACD:
 
     def reset_optimizers(self) -> None:
         a = self.args
+        # fused: one kernel per optimiser step instead of a dozen per parameter (the same Adam)
         self.q_optimizer = torch.optim.Adam(list(self.qf1.parameters()) + list(self.qf2.parameters()), lr=a.q_lr,
-                                            eps=a.adam_eps)
-        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=a.policy_lr, eps=a.adam_eps)
-        self.alpha_optimizer = torch.optim.Adam([self.log_alpha], lr=a.alpha_lr, eps=a.adam_eps)
+                                            eps=a.adam_eps, fused=True)
+        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=a.policy_lr, eps=a.adam_eps, fused=True)
+        self.alpha_optimizer = torch.optim.Adam([self.log_alpha], lr=a.alpha_lr, eps=a.adam_eps, fused=True)
 
     def _sync_targets(self) -> None:
         self.qf1_target.load_state_dict(self.qf1.state_dict())
@@ -202,7 +203,7 @@ class SACD:
         return self.actor
 
     # ------------------------------------------------------------------ acting
-    @torch.no_grad()
+    @torch.inference_mode()
     def sample_actions(self, obs: np.ndarray) -> np.ndarray:
         """Actions drawn from π for normalised observations (n, 128)."""
         if len(obs) == 0:
