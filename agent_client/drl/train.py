@@ -416,8 +416,10 @@ def _run(args: TrainArgs, algo_args: Any) -> dict[str, Any]:
 
     writer.truncate(keep)
 
-    bar = tqdm(total=sum(args.iterations_of(t) for t in args.tasks), initial=done_iters, desc=args.algo,
-               unit="it", disable=not args.progress, dynamic_ncols=True)
+    # with wall-clock budgets the iteration count is not known in advance: count, rate and elapsed time only
+    total = None if args.task_minutes else sum(args.iterations_of(t) for t in args.tasks)
+    bar = tqdm(total=total, initial=done_iters, desc=args.algo, unit="it", disable=not args.progress,
+               dynamic_ncols=True)
     board = _tensorboard(out) if args.tensorboard else None
     try:
         for ti in range(start, len(args.tasks)):
