@@ -17,8 +17,9 @@ from .base import Agent, AgentContext, AgentOutput, NominalAgent, ObservationBat
 # kind -> "module:Class", imported lazily so that the simulator and heuristic paths never import torch
 BUILTIN: dict[str, str] = {
     "nominal": "agent_client.agents.base:NominalAgent",
-    "heuristic": "agent_client.agents.heuristic:HeuristicAgent",
-    "heuristic-risk": "agent_client.agents.heuristic:HeuristicRiskAgent",
+    "heuristic": "agent_client.agents.heuristic:HeuristicAgent",  # the paper's Algorithm 1 as written
+    "heuristic-plus": "agent_client.agents.heuristic:HeuristicPlusAgent",  # our improved Algorithm 1
+    "heuristic-risk": "agent_client.agents.heuristic:HeuristicRiskAgent",  # heuristic-plus + ground risk
     "sacd-a": "agent_client.drl.agents:SACDAgent",
     "d2mav-a": "agent_client.drl.agents:D2MAVAgent",
     "scripted": "agent_client.agents.scripted:ScriptedAgent",  # deterministic test schedule

@@ -1,77 +1,75 @@
-"""The heuristic CM agent (the paper's Algorithm 1, appendix) and its ground-risk variant (future work).
+"""The heuristic CM agents: the paper's Algorithm 1 (appendix) as written, our improved variant, and the
+improved variant with ground risk (the paper's future work).
+
+Three kinds share one implementation (:class:`Algorithm1Agent`) and differ only in their default options;
+each option can also be set in the kind string (``heuristic-plus:risk=sum,entry_nodes=1``):
+
+| option | `heuristic` (Algorithm 1) | `heuristic-plus` | what it does |
+|---|---|---|---|
+| ``risk`` | ``sum`` | ``loc`` | route risk R_PH: the accumulated P_H, or a probability of losing control |
+| ``entry_nodes`` | 1 | 4 | network nodes nearest the aircraft tried as the way into the network |
+| ``energy_margin`` | 1.0 | 1.1 | factor on the required flight time, in the trigger and in the reach |
+| ``trigger_distance`` | ``dest`` | ``route`` | T_required from ρ_dest, or from max(ρ_dest, route still to fly) |
+| ``speed`` | ``tas`` | ``ground`` | v in T_required: the horizontal TAS v_xy, or TAS + wind along the heading |
+| ``detour`` | 0 | 1 | hide edges riskier than the threshold and run a risk-weighted second pass |
+| ``ahead`` | 0 | 1 | also trigger when the legs ahead cross a field just learnt about |
+
+``heuristic-risk`` is ``heuristic-plus`` with a ground-risk term in the route cost. docs/results.md
+("The heuristic agents") gives the paper's text for every choice and where we had to read it.
 
 **Trigger** (vectorised over the aircraft of a batch, every decision step):
 
-- energy: ``T_remaining = E / Ė`` against ``T_required = ρ / v``, with ρ the larger of the straight
-  distance to the target ``ρ_dest`` and the route distance still to fly (``|wpt1| + wpt1_dist_dest``,
-  both in the observation: the paper's text says "energy required to complete the flight plan"), v the
-  true airspeed plus the wind along the heading, and a margin (``energy_margin`` 1.1). While the aircraft
+- energy: ``T_remaining = E / Ė`` against ``T_required = ρ / v`` times ``energy_margin``. While the aircraft
   still accelerates after departure its speed says little about its cruise speed, so the energy trigger
-  waits for the end of the acceleration unless the flight is hopeless even at 174 kn.
+  waits for the end of the acceleration unless the flight is hopeless even at 174 kn (``accel_guard``,
+  on in every kind: the paper's aircraft also start at 5–65 kn, and ρ_dest over the spawn speed would flag
+  nearly every departure).
 - hazard: P_H at either route waypoint (``wpt1/wpt2_p_hazard``) or at the destination above
-  ``P_H_threshold`` = 0.2; and, our addition, the estimated risk (below) of the legs ownship → wpt1 → wpt2
-  above the threshold whenever the aircraft has just learnt something about a hazard (a leg can pass
-  through a field without a waypoint in it).
+  ``P_H_threshold`` = 0.2; with ``ahead``, also the estimated risk of the legs ownship → wpt1 → wpt2 above
+  the threshold whenever the aircraft has just learnt something about a hazard (a leg can pass through a
+  field without a waypoint in it).
 
-**Estimator** (what the agent knows about hazards comes only from its own observations; no hazard map).
-Each step, every P_H sample above ``p_floor`` (1e-3, the sensor's assumed resolution; the float32 tail of
-the Gaussian would otherwise reveal a centre ~3.9 km away) is inverted to a distance
-``d = σ·sqrt(−2 ln P_H)`` from a known point (σ from the config). Samples are the two route waypoints,
-the 20 ring probes and ownship (folded every step into the aircraft's memory) and the 29 vertiports (read
-at plan time from the current observation). From them:
+**Estimator**: :mod:`agent_client.agents.estimator` (state-space information only, no hazard map; P_H
+samples below ``p_floor`` = 1e-3, the sensor's assumed resolution, are ignored: the float32 tail of the
+Gaussian would otherwise reveal a centre ~3.9 km away).
 
-- *centres*: the 21 ring + ownship probes are trilaterated by linear least squares
-  (``2 q·c − |c|² = |q|² − d²`` in the unknowns c, |c|²; vectorised over aircraft, weighted by which
-  probes sense anything); a fit whose residuals exceed 20 m (two fields in view) is rejected. A sample
-  with d < 25 m is itself a centre (a hazard on a network node gives P_H = 1 at that waypoint). Three or
-  more remembered circles are trilaterated the same way.
-- *circles*: a sample not explained by a known centre says "a centre lies at distance d from this
-  point"; until it is explained, the estimate takes the worst case on that circle,
-  ``P̂(x) = exp(−(|x − w| − d)² / 2σ²)``.
-- the estimated field is the max over centres (``exp(−|x − c|²/2σ²)``) and circles. Centres are merged
-  when within 150 m (the newer fix wins, so a slowly moving field is followed); hazards far from every
-  probe the aircraft flew past stay unknown, which is the paper's "lack of global information".
+**Route risk** ``R_PH``: the estimated field is sampled every ≤100 m along a path. ``risk="sum"``
+accumulates P̂ once per decision step flown (per metre at the aircraft's step length ``v·decision_dt``),
+the paper's "accumulated P_H". ``risk="loc"`` turns P̂ into the per-step chance of loss of control
+``erf(P̂ / (√2·std_β))`` of the simulator's half-normal β (the config's ``loc_beta_std``) and accumulates
+``R_PH = 1 − exp(−Σ −ln(1 − p_step)·Δs/ℓ)``, a probability of losing control along the route; the sum lets
+routes pass ~600 m from a centre, where losing control is still likely (docs/results.md).
 
-**Route risk** ``R_PH``: the estimated field is sampled every ≤100 m along a path, turned into the
-per-decision-step chance of loss of control ``erf(P̂ / (√2·std_β))`` of the simulator's half-normal β
-(the config's ``loc_beta_std``), and accumulated per metre flown at the aircraft's step length
-(``v·decision_dt``): ``R_PH = 1 − exp(−Σ −ln(1 − p_step)·Δs/ℓ)``, a probability of losing control along
-the route. ``risk="sum"`` gives instead the plain accumulated P_H (Σ P̂ once per decision step), which
-lets routes pass ~600 m from a centre (where losing control is still likely); see docs/results.md.
-
-**Reroute** on a trigger: Dijkstra (networkx) on the corridor network from each of the ``entry_nodes``
-(4) network nodes nearest the aircraft, to every vertiport, each entry reached by a straight leg from the
-aircraft (so a nearest node inside the field or behind the aircraft need not be the way in). Edges whose
-own risk already exceeds the threshold are hidden. A second pass (Dijkstra from a virtual source at the
-aircraft, risk added to the weights) runs only for vertiports whose shortest usable route is too risky yet
-shorter than the best qualifying one. The selected route is the shortest (``prefer_destination``: the
-destination first when it qualifies) whose risk ≤ threshold, flyable with the remaining energy, to a
-vertiport whose P_H ≤ threshold (and not the departure vertiport while still within d_goal of it). If
-none: StraightReroute, the nearest vertiport whose straight path has risk ≤ threshold, else the one of
-lowest straight-path risk. Output: ``Reroute(vertiport, waypoints)`` (node positions, vertiport last).
+**Reroute** on a trigger (:mod:`agent_client.agents.planner`): Dijkstra on the corridor network from each
+of the ``entry_nodes`` network nodes nearest the aircraft, to every vertiport, each entry reached by a
+straight leg from the aircraft. With ``detour``, edges whose own risk already exceeds the threshold are
+hidden, and a second pass (Dijkstra from a virtual source at the aircraft, risk added to the weights) runs
+for vertiports whose shortest usable route is too risky yet shorter than the best qualifying one. The
+selected route is the shortest (``prefer_destination``: the destination first when it qualifies) whose risk
+≤ threshold, flyable with the remaining energy (route length ≤ T_remaining · v / margin), to a vertiport
+whose P_H ≤ threshold (and not the departure vertiport while still within d_goal of it). If none:
+StraightReroute, the nearest vertiport whose straight path has risk ≤ threshold, else the one of lowest
+straight-path risk. Output: ``Reroute(vertiport, waypoints)`` (node positions, vertiport last).
 
 **Once per situation**: per aircraft the agent remembers its samples, the knowledge version and its last
 plan. A flagged aircraft is planned again only when its knowledge of hazards changed (at most every 3
 steps), or when a plan that was flyable turns out short of energy (at most every 12 steps); a plan
 identical to what the aircraft already flies is not issued. Nothing flagged → no action, ever.
-Memory is cleared in :meth:`on_spawn`.
+Memory is cleared in :meth:`Algorithm1Agent.on_spawn`.
 
 **Cost**: the per-step checks are numpy over the batch; Python work happens only for aircraft that sense
 something or are flagged. Edge risks and the shortest-path trees are memoised by the content of an
 aircraft's estimate (rounded to 10 m), the hidden-edge set and the cost model, so aircraft that learnt the
 same field reuse them (a cache of computations, not shared knowledge: each aircraft plans with its own).
-
-Options can be passed in the kind string, e.g. ``heuristic:risk=sum,p_floor=1e-4,prefer_destination=1``.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 from functools import lru_cache
+from typing import Any, ClassVar
 
-import networkx as nx
 import numpy as np
 
 from sim_server.core.actions import NO_ACTION, Reroute
@@ -80,9 +78,10 @@ from sim_server.core.tasks import task_config
 from sim_server.core.vehicles import VMAX_MPS
 
 from .base import Agent, AgentContext, AgentOutput, ObservationBatch
+from .estimator import Memory, erf, p_to_distance, ring_fix
+from .planner import Plan, VertiportRoutes, route_planner, sample_segments
 
 P_H_THRESHOLD = 0.2
-_SRC = "__aamcm_heuristic_source__"
 
 # observation columns
 _E, _EDOT, _TAS, _ACC, _HDG = INDEX["energy"], INDEX["energy_rate"], INDEX["tas_h"], INDEX["accel_h"], INDEX["heading"]
@@ -97,262 +96,37 @@ _VP_P = np.array([INDEX[f"vp{i:02d}_p_hazard"] for i in range(N_VERTIPORTS)])
 _PROBE_COLS = np.r_[_RING0 : _RING0 + N_THETA, _OWN_P]  # 20 ring probes then ownship
 
 V_FASTEST = float(VMAX_MPS.max())
-CENTRE_TOL_M = 25.0  # a sample this close to a centre is the centre
-EXPLAIN_TOL_M = 40.0  # a circle is explained by a centre this close to it
-MERGE_M = 150.0  # two fixes this close are the same hazard
-FIT_TOL_M = 20.0  # a trilateration with larger residuals is rejected
-SAMPLE_M = 100.0  # path sampling step for the risk integral
-MAX_CIRCLES = 24
 REF_FALL_SPEED = 50.0  # [m/s] airspeed of the reference fall of the ground-risk edge costs
+_CHOICES = {"risk": ("loc", "sum"), "trigger_distance": ("dest", "route"), "speed": ("tas", "ground")}
 
 
-def erf(x: np.ndarray) -> np.ndarray:
-    """Error function (Abramowitz & Stegun 7.1.26, |error| < 1.5e-7), vectorised, for x >= 0."""
-    x = np.asarray(x, dtype=float)
-    t = 1.0 / (1.0 + 0.3275911 * x)
-    poly = t * (0.254829592 + t * (-0.284496736 + t * (1.421413741 + t * (-1.453152027 + t * 1.061405429))))
-    return 1.0 - poly * np.exp(-x * x)
+class Algorithm1Agent(Agent):
+    """Algorithm 1 with a state-space-only hazard estimator; the kinds set :attr:`DEFAULTS` (module doc)."""
 
-
-def p_to_distance(p: np.ndarray, sigma: float) -> np.ndarray:
-    """Invert P_H = exp(−d²/2σ²): the distance [m] to the centre of a sample ``p`` in (0, 1]."""
-    p = np.clip(np.asarray(p, dtype=float), 1e-300, 1.0)
-    return sigma * np.sqrt(-2.0 * np.log(p))
-
-
-def trilaterate(points: np.ndarray, dist: np.ndarray) -> tuple[np.ndarray, float] | None:
-    """Least-squares centre of circles (points (k, 2), radii (k,)); None if fewer than 3 or degenerate.
-
-    Solves 2 q·c − s = |q|² − d² for (c, s = |c|²) in coordinates relative to the points' mean; returns
-    (centre, max |residual| [m])."""
-    pts = np.asarray(points, dtype=float)
-    d = np.asarray(dist, dtype=float)
-    if len(pts) < 3:
-        return None
-    o = pts.mean(axis=0)
-    q = pts - o
-    a = np.column_stack([2.0 * q, -np.ones(len(q))])
-    b = (q**2).sum(axis=1) - d**2
-    m = a.T @ a
-    if not np.isfinite(m).all() or np.linalg.cond(m) > 1e12:
-        return None
-    sol = np.linalg.solve(m, a.T @ b)
-    c = sol[:2]
-    res = float(np.abs(np.hypot(*(q - c).T) - d).max())
-    return c + o, res
-
-
-def ring_fix(ring_rel: np.ndarray, p: np.ndarray, floor: float, sigma: float) -> tuple[np.ndarray, np.ndarray]:
-    """Vectorised trilateration of the ring + ownship probes of many aircraft.
-
-    ``ring_rel`` (K, 2) probe offsets from ownship [m], ``p`` (n, K) sensed P_H. Returns the centres
-    relative to ownship (n, 2) and whether each fit is good (≥3 probes sensing, residuals ≤ 20 m)."""
-    n = len(p)
-    w = (p > floor).astype(float)
-    d2 = np.where(w > 0, -2.0 * sigma**2 * np.log(np.clip(p, 1e-300, 1.0)), 0.0)
-    a = np.column_stack([2.0 * ring_rel, -np.ones(len(ring_rel))])  # (K, 3)
-    b = (ring_rel**2).sum(axis=1)[None, :] - d2  # (n, K)
-    m = np.einsum("nk,ka,kb->nab", w, a, a)
-    v = np.einsum("nk,ka,nk->na", w, a, b)
-    ok = w.sum(axis=1) >= 3
-    det = np.linalg.det(m)
-    ok &= np.abs(det) > 1e-3
-    c = np.zeros((n, 2))
-    if ok.any():
-        sol = np.linalg.solve(m[ok] + np.eye(3) * 1e-12, v[ok][:, :, None])[:, :, 0]
-        c[ok] = sol[:, :2]
-        dist = np.hypot(ring_rel[None, :, 0] - c[ok, None, 0], ring_rel[None, :, 1] - c[ok, None, 1])
-        res = np.where(w[ok] > 0, np.abs(dist - np.sqrt(d2[ok])), 0.0).max(axis=1)
-        good = res <= FIT_TOL_M
-        idx = np.flatnonzero(ok)
-        ok[idx[~good]] = False
-    return c, ok
-
-
-@dataclass
-class Memory:
-    """What the agent remembers of one aircraft's flight."""
-
-    flight: str = ""
-    centres: list[np.ndarray] = field(default_factory=list)
-    circles: list[tuple[float, float, float]] = field(default_factory=list)
-    version: int = 0  # bumped when a hazard not known before is learnt
-    planned: bool = False
-    plan_k: int = -(10**9)
-    plan_version: int = -1
-    plan_flyable: bool = False
-    plan_target: int = -1
-    plan_wpts: np.ndarray | None = None
-    _arr_key: int = -1
-    _refined: int = 0
-    _c: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
-    _k: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
-    _kk: tuple = ()
-    _kk_key: int = -1
-
-    # -- knowledge -------------------------------------------------------------------------------
-    def explained(self, x: float, y: float, d: float) -> bool:
-        return any(abs(math.hypot(c[0] - x, c[1] - y) - d) < EXPLAIN_TOL_M for c in self.centres)
-
-    def add_centre(self, c: np.ndarray) -> bool:
-        """Add a centre fix; True if it is a hazard not known before (a fix of a known one refines it)."""
-        c = np.asarray(c, dtype=float)
-        for i, old in enumerate(self.centres):
-            gap = math.hypot(old[0] - c[0], old[1] - c[1])
-            if gap < MERGE_M:
-                if gap > 1.0:
-                    self.centres[i] = c
-                    self._refined += 1
-                return False
-        self.centres.append(c)
-        self.circles = [k for k in self.circles if not self.explained(*k)]
-        self.version += 1
-        return True
-
-    def add_circle(self, x: float, y: float, d: float) -> bool:
-        if self.explained(x, y, d):
-            return False
-        for cx, cy, cd in self.circles:
-            if math.hypot(cx - x, cy - y) < 50.0 and abs(cd - d) < 30.0:
-                return False
-        self.circles.append((float(x), float(y), float(d)))
-        if len(self.circles) > MAX_CIRCLES:
-            self.circles.pop(0)
-        self.version += 1
-        if len(self.circles) >= 3:
-            arr = np.array(self.circles)
-            if np.ptp(arr[:, 0]) + np.ptp(arr[:, 1]) > 200.0:
-                fit = trilaterate(arr[:, :2], arr[:, 2])
-                if fit is not None and fit[1] <= 2 * FIT_TOL_M:
-                    self.add_centre(fit[0])
-        return True
-
-    def add_sample(self, x: float, y: float, d: float) -> bool:
-        if d < CENTRE_TOL_M:
-            return self.add_centre(np.array([x, y]))
-        return self.add_circle(x, y, d)
-
-    @property
-    def knows_something(self) -> bool:
-        return bool(self.centres or self.circles)
-
-    @property
-    def key(self) -> int:
-        """Changes whenever the estimate changes (new hazards or refined centres)."""
-        return self.version * 100003 + self._refined
-
-    def field(self, px: np.ndarray, py: np.ndarray, sigma: float) -> np.ndarray:
-        """The estimated P_H at points ``px``, ``py`` (1-D arrays)."""
-        if self._arr_key != self.key:
-            self._c = np.array(self.centres, dtype=float).reshape(-1, 2)
-            self._k = np.array(self.circles, dtype=float).reshape(-1, 3)
-            self._arr_key = self.key
-        best = np.full(np.shape(px), np.inf)
-        if len(self._c):
-            d2 = (px[:, None] - self._c[None, :, 0]) ** 2 + (py[:, None] - self._c[None, :, 1]) ** 2
-            best = np.minimum(best, d2.min(axis=1))
-        if len(self._k):
-            r = np.hypot(px[:, None] - self._k[None, :, 0], py[:, None] - self._k[None, :, 1]) - self._k[None, :, 2]
-            best = np.minimum(best, (r * r).min(axis=1))
-        return np.exp(best * (-0.5 / sigma**2))
-
-
-def sample_segments(a: np.ndarray, b: np.ndarray, step: float = SAMPLE_M) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Points every ≤ ``step`` m along segments a[k] → b[k] (mid-points of equal pieces), the metres each
-    stands for, and the segment index of each."""
-    a = np.asarray(a, dtype=float).reshape(-1, 2)
-    b = np.asarray(b, dtype=float).reshape(-1, 2)
-    length = np.hypot(b[:, 0] - a[:, 0], b[:, 1] - a[:, 1])
-    n = np.maximum(1, np.ceil(length / step).astype(np.int64))
-    seg = np.repeat(np.arange(len(a)), n)
-    first = np.cumsum(n) - n
-    j = np.arange(int(n.sum())) - np.repeat(first, n)
-    u = (j + 0.5) / n[seg]
-    pts = a[seg] + (b - a)[seg] * u[:, None]
-    return pts, (length / n)[seg], seg
-
-
-@dataclass
-class Plan:
-    vertiport: int
-    waypoints: np.ndarray  # (K, 2), vertiport last
-    length: float
-    risk: float
-    flyable: bool
-    network: bool
-
-
-class RoutePlanner:
-    """The corridor network prepared for Dijkstra with per-plan edge weights (shared by the heuristics)."""
-
-    def __init__(self, scenario) -> None:
-        self.scenario = scenario
-        self.g = nx.Graph(scenario.graph)  # a mutable copy: the virtual source is added per plan
-        self.vp_ids = scenario.vertiport_ids
-        self.vp_xy = np.asarray(scenario.vertiport_xy, dtype=float)
-        self.xy = {n: np.array([d["x"], d["y"]]) for n, d in self.g.nodes(data=True)}
-        self.net_idx = np.asarray(scenario.network_node_indices)
-        self.net_xy = np.asarray(scenario.node_xy)[self.net_idx]
-        self.net_ids = [scenario.node_ids[i] for i in self.net_idx]
-        self.edges: list[tuple[str, str]] = []
-        for k, (a, b, d) in enumerate(self.g.edges(data=True)):
-            d["eid"] = k  # every edge sampled once, in a canonical direction a -> b
-            self.edges.append((a, b))
-        self.n_edges = len(self.edges)
-        self.edge_a = [a for a, _ in self.edges]
-        self.dir_a = np.array([self.xy[a] for a, _ in self.edges])
-        self.dir_b = np.array([self.xy[b] for _, b in self.edges])
-        self.samp_xy, self.samp_w, self.samp_e = sample_segments(self.dir_a, self.dir_b)
-        self.length = np.array([self.g.edges[e]["length"] for e in self.edges])
-        self.eid = {**{(a, b): k for k, (a, b) in enumerate(self.edges)},
-                    **{(b, a): k for k, (a, b) in enumerate(self.edges)}}
-
-    def edge_values(self, per_sample: np.ndarray) -> np.ndarray:
-        """Sum of a per-sample quantity weighted by the metres each sample stands for, per edge."""
-        return np.bincount(self.samp_e, weights=per_sample * self.samp_w, minlength=self.n_edges)
-
-    def dijkstra(self, entries: list[str], entry_len: np.ndarray, fwd: list, rev: list, entry_w: list
-                 ) -> tuple[dict, dict]:
-        """Shortest paths (networkx Dijkstra) from a virtual source joined to ``entries``.
-
-        ``fwd[e]`` / ``rev[e]``: weight of edge e flown a -> b / b -> a (None = edge hidden); ``entry_w[j]``:
-        weight of the straight leg to ``entries[j]`` (None = hidden). Returns (cost, path) by node id."""
-        g = self.g
-        g.add_node(_SRC)
-        n = self.n_edges
-        for j, nid in enumerate(entries):
-            g.add_edge(_SRC, nid, length=float(entry_len[j]), eid=n + j)
-        fw = list(fwd) + list(entry_w)
-        rv = list(rev) + list(entry_w)
-        edge_a = self.edge_a + [_SRC] * len(entries)
-
-        def weight(u, _v, d):
-            e = d["eid"]
-            return fw[e] if edge_a[e] == u else rv[e]
-
-        try:
-            return nx.single_source_dijkstra(g, _SRC, weight=weight)
-        finally:
-            g.remove_node(_SRC)
-
-
-class HeuristicAgent(Agent):
-    """The paper's Algorithm 1 with a state-space-only hazard estimator (see the module doc)."""
-
-    kind = "heuristic"
+    kind = "algorithm1"
+    DEFAULTS: ClassVar[dict[str, Any]] = {}
 
     def __init__(self, context: AgentContext, checkpoint: str | None = None, **options) -> None:
         super().__init__(context, checkpoint)
-        opts = _parse_options(checkpoint)
+        opts: dict[str, Any] = dict(self.DEFAULTS)
+        opts.update(_parse_options(checkpoint))
         opts.update(options)
         self.threshold = float(opts.pop("threshold", P_H_THRESHOLD))
         self.p_floor = float(opts.pop("p_floor", 1e-3))
-        self.risk_measure = str(opts.pop("risk", "loc"))
-        if self.risk_measure not in ("loc", "sum"):
-            raise ValueError(f"{self.kind}: risk must be 'loc' or 'sum', got {self.risk_measure!r}")
-        self.energy_margin = float(opts.pop("energy_margin", 1.1))
+        self.risk_measure = str(opts.pop("risk"))
+        self.energy_margin = float(opts.pop("energy_margin"))
         self.prefer_destination = bool(int(opts.pop("prefer_destination", 0)))
-        self.entry_nodes = int(opts.pop("entry_nodes", 4))
+        self.entry_nodes = int(opts.pop("entry_nodes"))
+        self.trigger_distance = str(opts.pop("trigger_distance"))
+        self.speed = str(opts.pop("speed"))
+        self.detour = bool(int(opts.pop("detour")))
+        self.ahead = bool(int(opts.pop("ahead")))
+        self.accel_guard = bool(int(opts.pop("accel_guard", 1)))
+        for name, allowed in _CHOICES.items():
+            if getattr(self, "risk_measure" if name == "risk" else name) not in allowed:
+                raise ValueError(f"{self.kind}: {name} must be one of {', '.join(allowed)}")
+        if self.entry_nodes < 1:
+            raise ValueError(f"{self.kind}: entry_nodes must be >= 1, got {self.entry_nodes}")
         self._init_options(opts)
         if opts:
             raise ValueError(f"{self.kind}: unknown option(s) {sorted(opts)}")
@@ -365,7 +139,7 @@ class HeuristicAgent(Agent):
         ang = np.radians(np.arange(N_THETA) * (360.0 / N_THETA))
         r = cfg.r_field_m
         self.probe_rel = np.vstack([np.column_stack([r * np.sin(ang), r * np.cos(ang)]), [[0.0, 0.0]]])
-        self.planner = _planner(context.scenario)
+        self.planner = route_planner(context.scenario)
         self.memory: dict[str, Memory] = {}
         self._edge_cache: dict[tuple, np.ndarray] = {}  # memoised, never shared knowledge: see _knowledge_key
         self._trees: dict[tuple, dict] = {}
@@ -400,15 +174,22 @@ class HeuristicAgent(Agent):
         # ---- energy: T_required > T_remaining ----
         e, edot = obs[:, _E], obs[:, _EDOT]
         t_rem = np.where(edot > 0, e / np.maximum(edot, 1e-12), np.inf)
-        v = self._ground_speed(obs)
+        v = self._ground_speed(obs) if self.speed == "ground" else obs[:, _TAS]
         w1 = obs[:, _W1]
-        rho = np.maximum(obs[:, _DEST_DIST], np.hypot(w1[:, 0], w1[:, 1]) + w1[:, 3])
-        # still accelerating after departure (at the departure point itself the acceleration reads 0)
-        at_origin = obs[np.arange(n), _VP_DIST[np.asarray(batch.origin, dtype=np.int64)]] < 1.0
-        accelerating = (obs[:, _ACC] > 0.05) | at_origin
+        if self.trigger_distance == "route":  # the straight distance, or the route still to fly if longer
+            rho = np.maximum(obs[:, _DEST_DIST], np.hypot(w1[:, 0], w1[:, 1]) + w1[:, 3])
+        else:
+            rho = obs[:, _DEST_DIST]
         short = rho * self.energy_margin / np.maximum(v, 0.1) > t_rem
-        hopeless = rho / V_FASTEST > t_rem
-        energy_flag = np.where(accelerating, hopeless, short)
+        if self.accel_guard:
+            # still accelerating after departure (at the departure point itself the acceleration reads 0)
+            at_origin = obs[np.arange(n), _VP_DIST[np.asarray(batch.origin, dtype=np.int64)]] < 1.0
+            accelerating = (obs[:, _ACC] > 0.05) | at_origin
+            hopeless = rho / V_FASTEST > t_rem
+            energy_flag = np.where(accelerating, hopeless, short)
+        else:
+            accelerating = np.zeros(n, dtype=bool)
+            energy_flag = short
         # ---- hazard at a route waypoint or at the destination (Algorithm 1) ----
         hazard_flag = (w1[:, 2] > thr) | (obs[:, _W2[2]] > thr) | (obs[:, _DEST_P] > thr)
         # ---- sensing: remember samples, learn centres ----
@@ -418,14 +199,15 @@ class HeuristicAgent(Agent):
         learnt = np.zeros(n, dtype=bool)
         if len(sensing):
             learnt[sensing] = self._sense(batch, obs, xy, sensing)
-        # ---- our addition: the legs ahead pass through a field the aircraft just learnt about ----
+        # ---- heuristic-plus: the legs ahead pass through a field the aircraft just learnt about ----
         ahead = np.zeros(n, dtype=bool)
-        for i in np.flatnonzero(learnt & ~hazard_flag & ~energy_flag):
-            m = self.memory[batch.ids[i]]
-            a = np.stack([xy[i], xy[i] + obs[i, _W1[:2]]])
-            b = np.stack([xy[i] + obs[i, _W1[:2]], xy[i] + obs[i, _W2[:2]]])
-            if self._to_risk(self._segments_h(m, a, b, float(v[i])).sum()) > thr:
-                ahead[i] = True
+        if self.ahead:
+            for i in np.flatnonzero(learnt & ~hazard_flag & ~energy_flag):
+                m = self.memory[batch.ids[i]]
+                a = np.stack([xy[i], xy[i] + obs[i, _W1[:2]]])
+                b = np.stack([xy[i] + obs[i, _W1[:2]], xy[i] + obs[i, _W2[:2]]])
+                if self._to_risk(self._segments_h(m, a, b, float(v[i])).sum()) > thr:
+                    ahead[i] = True
         for i in np.flatnonzero(energy_flag | hazard_flag | ahead):
             self._maybe_plan(batch, int(i), obs[i], xy[i], float(v[i]), float(t_rem[i]), bool(energy_flag[i]), out,
                              accelerating=bool(accelerating[i]))
@@ -549,16 +331,6 @@ class HeuristicAgent(Agent):
         that identifies it for memoisation."""
         return None, ()
 
-    def _choose(self, options: list[tuple[float, Plan]], destination: int) -> Plan | None:
-        """Among qualifying (cost, plan)s, the destination first (when preferred) then the cheapest."""
-        if not options:
-            return None
-        if self.prefer_destination:
-            for _, p in options:
-                if p.vertiport == destination:
-                    return p
-        return min(options, key=lambda cp: cp[0])[1]
-
     def _knowledge_key(self, m: Memory) -> tuple:
         """The estimate's content rounded to 10 m: memoises edge risks and shortest-path trees across plans."""
         if m._kk_key != m.key:
@@ -585,42 +357,19 @@ class HeuristicAgent(Agent):
             self._edge_cache[kk] = hit
         return hit
 
-    def _tree(self, sig: tuple, node: str, hidden: np.ndarray, extra, h_int: np.ndarray) -> tuple:
-        """Dijkstra (networkx) from network node ``node`` over the edges not hidden: per vertiport the cost,
-        length, integrated hazard (unscaled) and path, memoised by (knowledge, hidden edges, cost model)."""
+    def _tree(self, sig: tuple, node: str, hidden: np.ndarray, extra, h_int: np.ndarray) -> VertiportRoutes:
+        """The planner's routes from network node ``node`` to every vertiport over the edges not hidden,
+        memoised by (knowledge, hidden edges, cost model)."""
         trees = self._trees.get(sig)
         if trees is None:
             if len(self._trees) > 1024:
                 self._trees.clear()
             trees = self._trees[sig] = {}
         hit = trees.get(node)
-        if hit is not None:
-            return hit
-        pl = self.planner
-        base_f = pl.length if extra is None else pl.length * (1.0 + extra[0])
-        base_r = pl.length if extra is None else pl.length * (1.0 + extra[1])
-        fw = [None if hid else w for hid, w in zip(hidden.tolist(), base_f.tolist(), strict=True)]
-        rv = [None if hid else w for hid, w in zip(hidden.tolist(), base_r.tolist(), strict=True)]
-        edge_a = pl.edge_a
-
-        def weight(u, _v, d):
-            e = d["eid"]
-            return fw[e] if edge_a[e] == u else rv[e]
-
-        dist, paths = nx.single_source_dijkstra(pl.g, node, weight=weight)
-        nv = len(pl.vp_ids)
-        cost, length, h = np.full(nv, np.inf), np.full(nv, np.inf), np.full(nv, np.inf)
-        vp_paths: list[list[str] | None] = [None] * nv
-        for k, vid in enumerate(pl.vp_ids):
-            path = paths.get(vid)
-            if path is None:
-                continue
-            eids = [pl.eid[ab] for ab in zip(path[:-1], path[1:], strict=True)]
-            cost[k] = dist[vid]
-            length[k] = pl.length[eids].sum()
-            h[k] = h_int[eids].sum()
-            vp_paths[k] = path
-        hit = trees[node] = (cost, length, h, vp_paths)
+        if hit is None:
+            pl = self.planner
+            fw, rv = pl.edge_weights(hidden, extra)
+            hit = trees[node] = pl.routes_from(node, fw, rv, h_int)
         return hit
 
     def plan(self, m: Memory, row: np.ndarray, xy: np.ndarray, v: float, t_rem: float, origin: int,
@@ -634,7 +383,10 @@ class HeuristicAgent(Agent):
         step_len = max(v, 1.0) * self.decision_dt
         kk = self._knowledge_key(m)
         h_int = self._edge_integral(kk, m)
-        hidden = h_int / step_len > h_max  # an edge alone already riskier than the threshold
+        if self.detour:
+            hidden = h_int / step_len > h_max  # an edge alone already riskier than the threshold
+        else:
+            hidden = np.zeros(pl.n_edges, dtype=bool)
         extra, extra_key = self._edge_extra(row, xy, t)
         sig = (kk, np.packbits(hidden).tobytes(), extra_key)
         d_all = np.hypot(pl.net_xy[:, 0] - xy[0], pl.net_xy[:, 1] - xy[1])
@@ -652,9 +404,9 @@ class HeuristicAgent(Agent):
             trees.append(tr)
             if h_ent[j] > h_max:
                 continue
-            cost[j] = d_ent[j] + tr[0]
-            length[j] = d_ent[j] + tr[1]
-            risk[j] = self._to_risk_array(h_ent[j] + tr[2] / step_len)
+            cost[j] = d_ent[j] + tr.cost
+            length[j] = d_ent[j] + tr.length
+            risk[j] = self._to_risk_array(h_ent[j] + tr.integral / step_len)
         usable = cand[None, :] & (length <= reach)
         ok = usable & (risk <= self.threshold)
         best_cost = np.where(ok, cost, np.inf)
@@ -664,27 +416,28 @@ class HeuristicAgent(Agent):
             j, k = np.unravel_index(int(np.argmin(best_cost)), best_cost.shape)
         else:
             j = k = -1
-        c_best = best_cost[j, k] if k >= 0 else np.inf
+
+        def network_plan() -> Plan:
+            return Plan(int(k), pl.route_xy(trees[j].paths[k]), float(length[j, k]), float(risk[j, k]), True, True)
+
         if self.prefer_destination and k == destination:
-            path = trees[j][3][k]
-            wpts = np.array([pl.net_xy[entries[j]]] + [pl.xy[nid] for nid in path[1:]])
-            return Plan(int(k), wpts, float(length[j, k]), float(risk[j, k]), True, True)
-        # a second pass with the risk in the weights, only for vertiports whose shortest usable route is too
-        # risky yet cheaper than the best qualifying one (a detour there could be the better choice)
-        c_any = np.where(usable, cost, np.inf).min(axis=0)
-        need = c_any < c_best
-        if self.prefer_destination and k != destination and np.isfinite(c_any[destination]):
-            need[destination] = True
-        if need.any():
-            alt = self._penalised(m, xy, v, step_len, entries, d_ent, h_ent, h_int, hidden, extra, reach,
-                                  np.flatnonzero(need & cand), destination)
-            if alt is not None and (alt[0] < c_best or (self.prefer_destination and alt[1].vertiport == destination
-                                                        and k != destination)):
-                return alt[1]
+            return network_plan()
+        if self.detour:
+            # a second pass with the risk in the weights, only for vertiports whose shortest usable route is too
+            # risky yet cheaper than the best qualifying one (a detour there could be the better choice)
+            c_best = best_cost[j, k] if k >= 0 else np.inf
+            c_any = np.where(usable, cost, np.inf).min(axis=0)
+            need = c_any < c_best
+            if self.prefer_destination and k != destination and np.isfinite(c_any[destination]):
+                need[destination] = True
+            if need.any():
+                alt = self._penalised(m, xy, v, step_len, entries, d_ent, h_ent, h_int, hidden, extra, reach,
+                                      np.flatnonzero(need & cand), destination)
+                if alt is not None and (alt[0] < c_best or (self.prefer_destination and alt[1].vertiport == destination
+                                                            and k != destination)):
+                    return alt[1]
         if k >= 0:
-            path = trees[j][3][k]
-            wpts = np.array([pl.net_xy[entries[j]]] + [pl.xy[nid] for nid in path[1:]])
-            return Plan(int(k), wpts, float(length[j, k]), float(risk[j, k]), True, True)
+            return network_plan()
         return self._straight(m, row, xy, v, t_rem, cand, t)
 
     def _penalised(self, m, xy, v, step_len, entries, d_ent, h_ent, h_int, hidden, extra, reach, vps, destination
@@ -693,10 +446,7 @@ class HeuristicAgent(Agent):
         pl = self.planner
         h_edge = h_int / step_len
         pen = 1.0e5
-        base_f = pl.length if extra is None else pl.length * (1.0 + extra[0])
-        base_r = pl.length if extra is None else pl.length * (1.0 + extra[1])
-        fw = [None if hid else w for hid, w in zip(hidden.tolist(), (base_f + pen * h_edge).tolist(), strict=True)]
-        rv = [None if hid else w for hid, w in zip(hidden.tolist(), (base_r + pen * h_edge).tolist(), strict=True)]
+        fw, rv = pl.edge_weights(hidden, extra, add=pen * h_edge)
         ew = [None if h > self._h_max else float(d + pen * h) for d, h in zip(d_ent, h_ent, strict=True)]
         entry_ids = [pl.net_ids[e] for e in entries]
         dist, paths = pl.dijkstra(entry_ids, d_ent, fw, rv, ew)
@@ -706,13 +456,13 @@ class HeuristicAgent(Agent):
             if path is None:
                 continue
             jj = entry_ids.index(path[1])
-            eids = [pl.eid[ab] for ab in zip(path[1:-1], path[2:], strict=True)]
+            eids = pl.edge_ids(path[1:])
             length = float(d_ent[jj] + pl.length[eids].sum())
             h = float(h_ent[jj] + h_edge[eids].sum())
             r = self._to_risk(h)
             if length <= reach and r <= self.threshold:
-                wpts = np.array([pl.xy[nid] for nid in path[1:]])
-                found.append((float(dist[pl.vp_ids[k]]) - pen * h, Plan(int(k), wpts, length, r, True, True)))
+                found.append((float(dist[pl.vp_ids[k]]) - pen * h,
+                              Plan(int(k), pl.route_xy(path[1:]), length, r, True, True)))
         if not found:
             return None
         if self.prefer_destination:
@@ -742,22 +492,43 @@ class HeuristicAgent(Agent):
         return int(np.argmin(risk))
 
 
-class HeuristicRiskAgent(HeuristicAgent):
-    """Algorithm 1 whose route choice also weighs ground risk (the paper's future work).
+class HeuristicAgent(Algorithm1Agent):
+    """The paper's Algorithm 1 as written: T_required = ρ_dest / v_xy against E/Ė with no margin; a reroute on
+    P_H > 0.2 at a route waypoint or the destination; Dijkstra by distance from the nearest network node to
+    every vertiport, keeping the shortest route whose accumulated P_H ≤ 0.2 (and that the energy can fly);
+    else StraightReroute. Only the state-space information plus the network nodes (docs/results.md)."""
 
-    The planner holds the population raster (public census information, like the corridor network; the
-    same synthetic NYC raster or user raster as the simulator's ``ground_risk`` config) and the ballistic
-    fall model of ``plugins.ballistic``. For every ≤100 m sample of every edge and both directions of
-    flight it projects the impact point of a fall from the aircraft's altitude at a reference 50 m/s along
-    the edge in still air (memoised per 100 m of altitude and half hour of the day: speed and wind move
-    the impact by a few hundred metres, the population varies over kilometres), reads the people in that
-    bin at that time of day and computes P_c. An edge then costs ``length · (1 + λ · mean P_c)`` (option
-    ``lam``, λ = 1), under the same hazard and energy constraints as the heuristic; straight reroutes are
-    weighed the same way (with the aircraft's own speed and the observed wind).
-    When no vertiport is reachable with the remaining energy (not even without the margin), StraightReroute
-    aims for the hazard-free vertiport whose expected *fall point* (where E runs out along the straight
-    path) has the lowest P_c, instead of the nearest one. In T1–T4 the observation's P_c is 0 (no
-    ground-risk plugin) but the planner still holds the raster, so its choices differ there too.
+    kind = "heuristic"
+    DEFAULTS: ClassVar[dict[str, Any]] = {"risk": "sum", "entry_nodes": 1, "energy_margin": 1.0,
+                                          "trigger_distance": "dest", "speed": "tas", "detour": 0, "ahead": 0}
+
+
+class HeuristicPlusAgent(Algorithm1Agent):
+    """Our improved Algorithm 1: route risk as a loss-of-control probability under the simulator's β model,
+    4 entry nodes, a 10 % energy margin on the route still to fly at the ground speed, risky edges hidden
+    with a risk-weighted second pass, and a trigger on the legs ahead (module doc)."""
+
+    kind = "heuristic-plus"
+    DEFAULTS: ClassVar[dict[str, Any]] = {"risk": "loc", "entry_nodes": 4, "energy_margin": 1.1,
+                                          "trigger_distance": "route", "speed": "ground", "detour": 1, "ahead": 1}
+
+
+class HeuristicRiskAgent(HeuristicPlusAgent):
+    """``heuristic-plus`` whose route choice also weighs ground risk (the paper's future work).
+
+    Everything of ``heuristic-plus`` applies (its options and defaults); in addition the planner holds the
+    population raster (public census information, like the corridor network; the same synthetic NYC raster
+    or user raster as the simulator's ``ground_risk`` config) and the ballistic fall model of
+    ``plugins.ballistic``. For every ≤100 m sample of every edge and both directions of flight it projects
+    the impact point of a fall from the aircraft's altitude at a reference 50 m/s along the edge in still air
+    (memoised per 100 m of altitude and half hour of the day: speed and wind move the impact by a few hundred
+    metres, the population varies over kilometres), reads the people in that bin at that time of day and
+    computes P_c. An edge then costs ``length · (1 + λ · mean P_c)`` (option ``lam``, λ = 1), under the same
+    hazard and energy constraints; straight reroutes are weighed the same way (with the aircraft's own speed
+    and the observed wind). When no vertiport is reachable with the remaining energy (not even without the
+    margin), StraightReroute aims for the hazard-free vertiport whose expected *fall point* (where E runs out
+    along the straight path) has the lowest P_c, instead of the nearest one. In T1–T4 the observation's P_c
+    is 0 (no ground-risk plugin) but the planner still holds the raster, so its choices differ there too.
     """
 
     kind = "heuristic-risk"
@@ -841,11 +612,6 @@ class HeuristicRiskAgent(HeuristicAgent):
         pc = self.p_casualty(fall[:, 0], fall[:, 1], alt, sp * u[sel, 0], sp * u[sel, 1], wx, wy, hour)
         order = np.lexsort((dist[sel], np.round(pc, 6)))  # lowest P_c, then nearest
         return int(sel[order[0]])
-
-
-@lru_cache(maxsize=4)
-def _planner(scenario) -> RoutePlanner:
-    return RoutePlanner(scenario)
 
 
 @lru_cache(maxsize=2)

@@ -33,7 +33,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        description="Fly N traffic days with each agent (same days for all), bootstrap the "
                                    "terminal-state fractions over the days and write results.json, "
                                    "results.csv, results.md and figures under --out.")
-    p.add_argument("--agents", default="nominal,heuristic", metavar="A,B,...",
+    p.add_argument("--agents", default="nominal,heuristic,heuristic-plus", metavar="A,B,...",
                    help="agent kinds[:checkpoint/options], comma-separated (default: %(default)s)")
     p.add_argument("--task", default="T3", metavar="T1..T5", help="curriculum task (default: %(default)s)")
     p.add_argument("--days", default="100", metavar="N", help="traffic days (default: %(default)s)")

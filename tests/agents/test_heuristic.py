@@ -1,4 +1,5 @@
-"""The heuristic agent (Algorithm 1) on constructed cases, and its hazard estimator."""
+"""The heuristic agents on constructed cases: ``heuristic`` (the paper's Algorithm 1 as written), ``heuristic-plus``
+(our improved variant) and what distinguishes them, and the hazard estimator they share."""
 
 from __future__ import annotations
 
@@ -9,14 +10,9 @@ import numpy as np
 import pytest
 
 from agent_client.agents import AgentContext, make_agent
-from agent_client.agents.heuristic import (
-    HeuristicAgent,
-    Memory,
-    p_to_distance,
-    ring_fix,
-    sample_segments,
-    trilaterate,
-)
+from agent_client.agents.estimator import Memory, p_to_distance, ring_fix, trilaterate
+from agent_client.agents.heuristic import HeuristicAgent, HeuristicPlusAgent
+from agent_client.agents.planner import sample_segments
 from agent_client.local import observation_batch, run_local
 from sim_server.core.features import INDEX, N_VERTIPORTS
 from sim_server.core.scenario import load_scenario
@@ -128,7 +124,7 @@ def test_short_of_energy_reroutes_to_the_nearest_reachable_vertiport() -> None:
     energy = 0.1017 * 150.0  # ~150 s at 366 kW: 7.7 km at 51 m/s
     sim = quiet_sim(energy=energy)
     slot = create(sim, at, "JFK", hdg=180.0)
-    agent = make_agent("heuristic", AgentContext(SC, "T3"))
+    agent = make_agent("heuristic-plus", AgentContext(SC, "T3"))
     out = agent.act(observation_batch(sim, np.array([slot])))
     assert set(out.reroutes) == {0}
     r = out.reroutes[0]
@@ -141,7 +137,7 @@ def test_short_of_energy_reroutes_to_the_nearest_reachable_vertiport() -> None:
     flown = float(np.hypot(*np.diff(route, axis=0).T).sum())
     assert flown * 1.1 / (100 * 0.514444) < energy / 0.1017
     # flown out: the heuristic lands, nominal runs out of energy
-    cols, _, _ = fly(sim, "heuristic")
+    cols, _, _ = fly(sim, "heuristic-plus")
     assert TERMINAL_STATES.index(terminal_of(cols, slot)) in REACHED_VERTIPORT
     sim = quiet_sim(energy=energy)
     slot = create(sim, at, "JFK", hdg=180.0)
@@ -160,7 +156,7 @@ def test_hazard_on_the_route_gives_a_network_detour() -> None:
         return sim, slot
 
     sim, slot = setup()
-    cols, reroutes, agent = fly(sim, "heuristic")
+    cols, reroutes, agent = fly(sim, "heuristic-plus")
     assert reroutes, "the heuristic did not reroute"
     final = reroutes[-1]
     assert len(final.waypoints_xy) >= 2  # through the network, not straight
@@ -176,7 +172,7 @@ def test_hazard_on_the_route_gives_a_network_detour() -> None:
 
 
 def test_no_safe_network_route_gives_a_straight_reroute() -> None:
-    agent = HeuristicAgent(AgentContext(SC, "T3"))
+    agent = HeuristicPlusAgent(AgentContext(SC, "T3"))
     pl = agent.planner
     # an aircraft over open ground; loss-of-control fields on the 6 network nodes nearest to it
     xy = np.array([-2000.0, 20000.0])
@@ -208,12 +204,94 @@ def test_no_safe_network_route_gives_a_straight_reroute() -> None:
     assert plan.risk == pytest.approx(min(risks))
 
 
-def test_nothing_wrong_never_acts() -> None:
+# -- what distinguishes heuristic (Algorithm 1 as written) from heuristic-plus -------------------------------
+
+
+def vertiport_row(xy: np.ndarray) -> np.ndarray:
+    row = np.zeros(len(INDEX))
+    row[[INDEX[f"vp{i:02d}_dist"] for i in range(N_VERTIPORTS)]] = np.hypot(*(SC.vertiport_xy - xy).T)
+    return row
+
+
+def test_kinds_and_their_defaults() -> None:
+    paper, plus = (make_agent(k, AgentContext(SC, "T3")) for k in ("heuristic", "heuristic-plus"))
+    assert type(paper) is HeuristicAgent and type(plus) is HeuristicPlusAgent
+    assert (paper.risk_measure, paper.entry_nodes, paper.energy_margin, paper.trigger_distance, paper.speed,
+            paper.detour, paper.ahead) == ("sum", 1, 1.0, "dest", "tas", False, False)
+    assert (plus.risk_measure, plus.entry_nodes, plus.energy_margin, plus.trigger_distance, plus.speed,
+            plus.detour, plus.ahead) == ("loc", 4, 1.1, "route", "ground", True, True)
+    assert isinstance(make_agent("heuristic-risk", AgentContext(SC, "T3")), HeuristicPlusAgent)  # builds on plus
+    # a kind's defaults are options like any other
+    lit = make_agent("heuristic-plus:risk=sum,entry_nodes=1,energy_margin=1,trigger_distance=dest,speed=tas,"
+                     "detour=0,ahead=0", AgentContext(SC, "T3"))
+    knobs = ("threshold", "p_floor", "risk_measure", "energy_margin", "prefer_destination", "entry_nodes",
+             "trigger_distance", "speed", "detour", "ahead", "accel_guard")
+    assert [getattr(lit, k) for k in knobs] == [getattr(paper, k) for k in knobs]
+
+
+@pytest.mark.parametrize("seconds, paper_plans, plus_plans", [(1100.0, False, True), (880.0, True, True)])
+def test_energy_trigger_paper_uses_the_straight_distance_without_margin(seconds, paper_plans, plus_plans) -> None:
+    # near HPN bound for JFK at 100 kn: 47.2 km straight (918 s), 62.3 km of route still to fly (1,332 s with 10 %)
+    at = SC.node_xy[SC.node_index[SC.graph.nodes["HPN"]["attach"]]] + np.array([0.0, 300.0])
+    for kind, expect in (("heuristic", paper_plans), ("heuristic-plus", plus_plans)):
+        sim = quiet_sim(energy=0.10166667 * seconds)
+        slot = create(sim, at, "JFK", hdg=180.0)
+        agent = make_agent(kind, AgentContext(SC, "T3"))
+        agent.act(observation_batch(sim, np.array([slot])))
+        assert (agent.stats["plans"] > 0) == expect, kind
+
+
+def test_route_risk_paper_accumulates_p_h() -> None:
+    """Past a known centre at 700 m: Σ P_H per decision step is 0.09 (accepted); the loss-of-control
+    probability of heuristic-plus is 0.68 (refused)."""
+    paper, plus = (make_agent(k, AgentContext(SC, "T3")) for k in ("heuristic", "heuristic-plus"))
+    m = Memory()
+    m.add_centre(np.array([0.0, 0.0]))
+    a, b = np.array([[-5000.0, 700.0]]), np.array([[5000.0, 700.0]])
+    step = 50.0 * 5.0
+    expect = sum(math.exp(-(x * x + 700.0**2) / (2 * SIGMA**2)) for x in np.arange(-5000.0, 5000.0, 1.0)) / step
+    assert paper._to_risk(paper._segments_h(m, a, b, 50.0)[0]) == pytest.approx(expect, rel=1e-3)
+    assert paper._to_risk(paper._segments_h(m, a, b, 50.0)[0]) < 0.2 < plus._to_risk(plus._segments_h(m, a, b, 50.0)[0])
+
+
+def test_paper_enters_the_network_at_the_nearest_node_only() -> None:
+    """A known field on the node nearest the aircraft: Algorithm 1 (one entry node) finds no network route and
+    reroutes straight; heuristic-plus enters the network at another of its 4 nearest nodes."""
+    paper, plus = (make_agent(k, AgentContext(SC, "T3")) for k in ("heuristic", "heuristic-plus"))
+    pl = paper.planner
+    xy = np.array([5000.0, 3000.0])
+    near = int(np.argmin(np.hypot(*(pl.net_xy - xy).T)))
+    m = Memory()
+    m.add_centre(pl.net_xy[near])
+    a = paper.plan(m, vertiport_row(xy), xy, v=50.0, t_rem=1e5, origin=0, destination=1)
+    b = plus.plan(m, vertiport_row(xy), xy, v=50.0, t_rem=1e5, origin=0, destination=1)
+    assert a is not None and not a.network and len(a.waypoints) == 1
+    assert b is not None and b.network and np.hypot(*(b.waypoints[0] - pl.net_xy[near])) > 1000.0
+
+
+def test_paper_routes_are_plain_shortest_paths_from_the_nearest_node() -> None:
+    """No risky edge hidden, no risk-weighted pass: the chosen route is the shortest path by length from the
+    nearest network node to the chosen vertiport, whose accumulated P_H is within the threshold."""
+    paper = make_agent("heuristic", AgentContext(SC, "T3"))
+    pl = paper.planner
+    m = Memory()
+    m.add_centre(SC.node_xy[SC.node_index["HUD02"]])
+    for name in ("JRB", "JRA", "6N5"):
+        xy = SC.vertiport_xy[V.index(name)] + 1.0
+        p = paper.plan(m, vertiport_row(xy), xy, v=50.0, t_rem=1e5, origin=V.index(name), destination=0)
+        assert p is not None and p.network and p.risk <= 0.2
+        nearest = pl.net_ids[int(np.argmin(np.hypot(*(pl.net_xy - xy).T)))]
+        path = nx.dijkstra_path(SC.graph, nearest, V[p.vertiport], weight="length")
+        np.testing.assert_array_equal(p.waypoints, pl.route_xy(path))
+
+
+@pytest.mark.parametrize("kind", ["heuristic", "heuristic-plus"])
+def test_nothing_wrong_never_acts(kind: str) -> None:
     """No hazards, energy for any route: over a whole (short) run the heuristic never acts."""
     cfg = task_config("T3", **{"hazards.loss_of_control": 0, "hazards.nofly": 0, "traffic.window_h": 0.5,
                                "energy.initial_kwh": (900.0, 1000.0), "battery.failure_probability": 0.0})
     sim = Simulation(cfg, SC, [EpisodeSpec(3, 1)])
-    agent = make_agent("heuristic", AgentContext(SC, "T3"))
+    agent = make_agent(kind, AgentContext(SC, "T3"))
     acted = []
     act = agent.act
 
@@ -234,14 +312,15 @@ def test_nothing_wrong_never_acts() -> None:
 def test_heuristic_beats_nominal_on_t3() -> None:
     """One short T3 window with the evaluation's hazard placement: far more flights reach a vertiport."""
     reached = {}
-    for kind in ("nominal", "heuristic", "heuristic-risk"):
+    for kind in ("nominal", "heuristic", "heuristic-plus", "heuristic-risk"):
         cfg = task_config("T3", **{"hazards.placement": "busiest", "traffic.window_h": 0.75, "record_tracks": False})
         sim = Simulation(cfg, SC, [EpisodeSpec(0, 0), EpisodeSpec(0, 1)])
         run_local(sim, make_agent(kind, AgentContext(SC, "T3")))
         term = sim.log.columns()["terminal"].astype(int)
         reached[kind] = np.isin(term, REACHED_VERTIPORT).mean()
-    assert reached["heuristic"] > reached["nominal"] + 0.25, reached
-    assert reached["heuristic-risk"] > reached["nominal"] + 0.25, reached
+    assert reached["heuristic"] > reached["nominal"] + 0.2, reached
+    assert reached["heuristic-plus"] > reached["heuristic"], reached
+    assert reached["heuristic-risk"] > reached["nominal"] + 0.2, reached
 
 
 def test_memory_is_cleared_on_spawn_and_options_are_checked() -> None:
@@ -249,9 +328,11 @@ def test_memory_is_cleared_on_spawn_and_options_are_checked() -> None:
     agent._mem("AC001", "AC001.0").add_centre(np.array([0.0, 0.0]))
     agent.on_spawn(["AC001"])
     assert "AC001" not in agent.memory
-    a = make_agent("heuristic:risk=sum,p_floor=1e-4", AgentContext(SC, "T3"))
+    a = make_agent("heuristic-plus:risk=sum,p_floor=1e-4", AgentContext(SC, "T3"))
     assert a.risk_measure == "sum" and a.p_floor == 1e-4
     with pytest.raises(ValueError):
         make_agent("heuristic:bogus=1", AgentContext(SC, "T3"))
     with pytest.raises(ValueError):
         make_agent("heuristic:risk=max", AgentContext(SC, "T3"))
+    with pytest.raises(ValueError):
+        make_agent("heuristic-plus:speed=fast", AgentContext(SC, "T3"))

@@ -59,7 +59,7 @@ def fly(harness, tmp_path, hosts: list[tuple[str, str, list[str]]]) -> tuple[lis
     return json.loads(flights.read_text()), doc
 
 
-@pytest.mark.parametrize("kind", ["nominal", "scripted", "heuristic"])
+@pytest.mark.parametrize("kind", ["nominal", "scripted", "heuristic-plus"])
 def test_lockstep_over_zenoh_equals_inprocess(harness, tmp_path, kind):
     if kind not in available():
         pytest.skip(f"agent kind {kind} not in this build")
