@@ -22,7 +22,7 @@ from . import terminal as T
 from .actions import N_ACTIONS, NO_ACTION, TURN_DEG, UNSET, USE_ROUTE, Reroute
 from .config import SimConfig
 from .errors import ActionError, ConfigError
-from .features import N_THETA, N_WPT, OBS_DIM
+from .features import N_THETA, N_WPT, observation_layout
 from .geo import bearing_deg
 from .hazards import HazardSet, straight_path_hazard
 from .metrics import FlightLog
@@ -88,6 +88,9 @@ class Simulation:
         self.vp_xy = scenario.vertiport_xy
         self._vp_x32 = self.vp_xy[:, 0].astype(np.float32)
         self._vp_y32 = self.vp_xy[:, 1].astype(np.float32)
+        # the observation table of this scenario: 41 + 3 features per vertiport (128 on nyc)
+        self.obs_layout = observation_layout(scenario.n_vertiports)
+        self.obs_dim = self.obs_layout.dim
         ang = np.radians(np.arange(N_THETA) * (360.0 / N_THETA))
         self._ring_sin, self._ring_cos = np.sin(ang)[None, :], np.cos(ang)[None, :]
         self.commands = self._collect_commands()
@@ -647,7 +650,8 @@ class Simulation:
 
     # ------------------------------------------------------------------ observation
     def observe(self) -> np.ndarray:
-        """The raw observation (S, 128) float32 of every slot (rows of idle slots are meaningless)."""
+        """The raw observation (S, obs_dim) float32 of every slot (rows of idle slots are meaningless); obs_dim
+        is 128 on nyc, 41 + 3 per vertiport in general (``self.obs_layout``)."""
         if self._obs is None:
             self._obs = self._build_obs()
         return self._obs
@@ -664,16 +668,16 @@ class Simulation:
         return self._vp_ph
 
     def observe_slots(self, slots: np.ndarray) -> np.ndarray:
-        """Raw observation rows (n, 128) of ``slots``, flying or not: for a flight that ended this step,
+        """Raw observation rows (n, obs_dim) of ``slots``, flying or not: for a flight that ended this step,
         the observation of its last state (its final observation, e.g. to bootstrap a truncated return)."""
         s = np.asarray(slots, dtype=np.int64).reshape(-1)
         if len(s) == 0:
-            return np.zeros((0, OBS_DIM), dtype=np.float32)
+            return np.zeros((0, self.obs_dim), dtype=np.float32)
         return self._obs_rows(s)
 
     def _build_obs(self) -> np.ndarray:
         # Rows of flying slots only (idle rows stay 0)
-        out = np.zeros((self.state.n, OBS_DIM), dtype=np.float32)
+        out = np.zeros((self.state.n, self.obs_dim), dtype=np.float32)
         s = self.active_slots
         if len(s):
             out[s] = self._obs_rows(s)
@@ -688,7 +692,7 @@ class Simulation:
         x = st.x[s].astype(f32)
         y = st.y[s].astype(f32)
         hdg = st.hdg[s].astype(f32)
-        o = np.zeros((n, OBS_DIM), dtype=f32)
+        o = np.zeros((n, self.obs_dim), dtype=f32)
         o[:, 0] = hdg
         o[:, 1] = st.alt[s]
         o[:, 2] = st.accel[s]

@@ -1,4 +1,4 @@
-"""The 128-feature observation (SPEC §4) at constructed states."""
+"""The observation (128 features on nyc, 41 + 3 per vertiport elsewhere) at constructed states."""
 
 from __future__ import annotations
 
@@ -19,12 +19,18 @@ from sim_server.core.features import (
     SCALES,
     VP_SLICE,
     WPT_SLICE,
+    layout_for_dim,
     normalise,
+    observation_layout,
 )
 from sim_server.core.geo import KTS_TO_MPS, bearing_deg, wrap180
 from sim_server.core.hazards import LOSS_OF_CONTROL, NOFLY
 from sim_server.core.state import MODE_ROUTE
+from sim_server.core.scenario import load_scenario
+from sim_server.core.simulation import EpisodeSpec, Simulation
+from sim_server.core.tasks import task_config
 from tests.core.simkit import OPEN_XY, make_sim, park, step
+from tests.scenario_example import write_example
 
 SIGMA = 269.023
 JFK = 3
@@ -44,6 +50,40 @@ def test_layout() -> None:
     assert NAMES[DEST_SLICE][-1] == "own_p_hazard"
     assert NAMES[VP_SLICE][:3] == ("vp00_dist", "vp00_bearing", "vp00_p_hazard")
     assert np.all(SCALES > 0) and all(f.unit and f.description for f in FEATURES)
+
+
+def test_layout_follows_the_vertiport_count() -> None:
+    nyc = observation_layout()
+    assert nyc.names == NAMES and nyc.dim == OBS_DIM and nyc is observation_layout(29) is layout_for_dim(128)
+    for n in (1, 3, 40):
+        lay = observation_layout(n)
+        assert lay.dim == 41 + 3 * n and layout_for_dim(lay.dim) is lay
+        assert lay.names[:41] == NAMES[:41] and lay.vp_slice == slice(41, 41 + 3 * n)
+        assert lay.names[-3:] == (f"vp{n - 1:02d}_dist", f"vp{n - 1:02d}_bearing", f"vp{n - 1:02d}_p_hazard")
+        assert [lay.names[c] for c in lay.vp_p_hazard] == [f"vp{i:02d}_p_hazard" for i in range(n)]
+    for bad in (40, 41, 43, 0):
+        with pytest.raises(ValueError):
+            layout_for_dim(bad)
+    x = np.ones((2, 50), np.float32)
+    np.testing.assert_array_equal(normalise(x), observation_layout(3).normalise(x))
+
+
+def test_three_vertiport_scenario_observation(tmp_path) -> None:
+    """The docs/scenario.md example: 41 + 9 features, the vertiport block filled for its 3 vertiports."""
+    sc = load_scenario(write_example(tmp_path / "my_city"))
+    cfg = task_config("T3", **{"traffic.fleet_size": 4, "traffic.window_h": 0.2, "traffic.first_departure_spread_s": 0.0})
+    sim = Simulation(cfg, sc, [EpisodeSpec(0, 0)])
+    step(sim, 2)
+    lay = sim.obs_layout
+    assert lay.n_vertiports == 3 and sim.obs_dim == 50
+    o = sim.observe()
+    assert o.shape == (sim.state.n, 50)
+    s = sim.active_slots
+    assert len(s)
+    st = sim.state
+    d = np.hypot(sc.vertiport_xy[None, :, 0] - st.x[s, None], sc.vertiport_xy[None, :, 1] - st.y[s, None])
+    np.testing.assert_allclose(o[s][:, lay.vp_dist], d, rtol=1e-5, atol=0.05)
+    assert sim.observe_slots(s).shape == (len(s), 50)
 
 
 def _constructed(task: str = "T3", hdg: float = 30.0):
