@@ -23,7 +23,7 @@ from . import terminal as T
 from .actions import N_ACTIONS, TURN_DEG, UNSET, Reroute
 from .config import SimConfig
 from .errors import ActionError, ConfigError
-from .features import N_THETA, OBS_DIM
+from .features import N_THETA, observation_layout
 from .hazards import FIELD_CUTOFF_SIGMA, HazardSet, straight_path_hazard
 from .metrics import FlightLog
 from .reward_terms import REWARD_TERMS
@@ -93,6 +93,9 @@ class Simulation:
         self.vp_xy = np.ascontiguousarray(scenario.vertiport_xy, dtype=np.float64)
         self._vp_x32 = self.vp_xy[:, 0].astype(np.float32)
         self._vp_y32 = self.vp_xy[:, 1].astype(np.float32)
+        # the observation table of this scenario: 41 + 3 features per vertiport (128 on nyc)
+        self.obs_layout = observation_layout(scenario.n_vertiports)
+        self.obs_dim = self.obs_layout.dim
         ang = np.radians(np.arange(N_THETA) * (360.0 / N_THETA))
         self._ring_sin, self._ring_cos = np.sin(ang), np.cos(ang)
         rc = config.reward
@@ -492,7 +495,8 @@ class Simulation:
 
     # ------------------------------------------------------------------ observation
     def observe(self) -> np.ndarray:
-        """The raw observation (S, 128) float32 of every slot (rows of idle slots are meaningless)."""
+        """The raw observation (S, obs_dim) float32 of every slot (rows of idle slots are meaningless); obs_dim
+        is 128 on nyc, 41 + 3 per vertiport in general (``self.obs_layout``)."""
         if self._obs is None:
             self._obs = self._build_obs()
         return self._obs
@@ -508,10 +512,10 @@ class Simulation:
         return self._vp_ph
 
     def observe_slots(self, slots: np.ndarray) -> np.ndarray:
-        """Raw observation rows (n, 128) of ``slots``, flying or not: for a flight that ended this step,
+        """Raw observation rows (n, obs_dim) of ``slots``, flying or not: for a flight that ended this step,
         the observation of its last state (its final observation, e.g. to bootstrap a truncated return)."""
         s = np.asarray(slots, dtype=np.int64).reshape(-1)
-        out = np.zeros((len(s), OBS_DIM), dtype=np.float32)
+        out = np.zeros((len(s), self.obs_dim), dtype=np.float32)
         if len(s):
             self._observe_into(s, np.arange(len(s)), out)
         return out
@@ -519,7 +523,7 @@ class Simulation:
     def _build_obs(self) -> np.ndarray:
         # Rows of flying slots only (idle rows are 0)
         st = self.state
-        out = np.empty((st.n, OBS_DIM), dtype=np.float32)
+        out = np.empty((st.n, self.obs_dim), dtype=np.float32)
         K.zero_idle_rows(st.b, out)
         s = self.active_slots
         if len(s):
