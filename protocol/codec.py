@@ -21,6 +21,8 @@ from typing import Any
 import msgpack
 import numpy as np
 
+from sim_server.core.features import is_obs_dim
+
 from . import keys as _keys
 from .messages import EVENT_KINDS as _EVENT_KINDS
 from .messages import (
@@ -255,6 +257,26 @@ def _array(m: dict, name: str, ctx: str, dtype: str, shape: tuple[int, ...]) -> 
     return arr
 
 
+def _obs_width(m: dict, name: str, lead: int) -> int:
+    """The observation width that array ``name`` declares when it is one a scenario can have (41 + 3 per
+    vertiport: 128 on nyc), else OBS_DIM, whose shape check then names the mismatch."""
+    v = m.get(name)
+    if type(v) is dict:
+        sh = v.get("shape")
+        if (type(sh) is list or type(sh) is tuple) and len(sh) == lead + 1:
+            d = sh[-1]
+            if type(d) is int and d != OBS_DIM and is_obs_dim(d):
+                return d
+    return OBS_DIM
+
+
+def _obs_shape(a: Any, lead: tuple[int, ...]) -> tuple[int, ...]:
+    """The shape an outgoing observation array must have: ``lead`` + its own width if a scenario can have it."""
+    sh = np.shape(a)
+    d = sh[-1] if len(sh) == len(lead) + 1 and sh[-1] != OBS_DIM and is_obs_dim(sh[-1]) else OBS_DIM
+    return (*lead, d)
+
+
 def _latlon_pairs(v: Any, ctx: str, name: str) -> list[tuple[float, float]]:
     if type(v) is not list and type(v) is not tuple:
         raise ProtocolError("wrong_type", f"{ctx}: {name} must be an array of [lat, lon]", field=name)
@@ -327,7 +349,7 @@ def _dec_state_fast(m: dict) -> OwnshipState | None:
         if not (np.isfinite(a).all() and np.abs(a[:, 0]).max() <= 90.0 and np.abs(a[:, 1]).max() <= 180.0):
             return None
     try:
-        obs = _array(m, "obs", "state", "<f4", (OBS_DIM,))
+        obs = _array(m, "obs", "state", "<f4", (_obs_width(m, "obs", 0),))
     except ProtocolError:
         return None
     alt, hdg, tas, gs, e, er = nums[4:]
@@ -343,7 +365,7 @@ def _dec_state(m: dict) -> OwnshipState:
         return fast
     c = "state"
     acid = _str(m, "acid", c, ident=True)
-    obs = _array(m, "obs", c, "<f4", (OBS_DIM,))
+    obs = _array(m, "obs", c, "<f4", (_obs_width(m, "obs", 0),))
     f = {k: _num(m, k, c) for k in _STATE_F}
     route = _latlon_pairs(_get(m, "route", c), c, "route")
     return OwnshipState(
@@ -429,7 +451,7 @@ def _dec_frame(m: dict) -> Frame:
         step=_int(m, "step", c),
         t=_num(m, "t", c, lo=0.0),
         acids=acids if type(acids) is list else list(acids),
-        obs=_array(m, "obs", c, "<f4", (n, OBS_DIM)),
+        obs=_array(m, "obs", c, "<f4", (n, _obs_width(m, "obs", 1))),
         modes=modes,
         route_len=route_len,
         route_latlon=route_latlon,
@@ -462,7 +484,7 @@ def _dec_outcome(m: dict) -> Outcome:
         reward=_array(m, "reward", c, "<f8", (n,)),
         terms=_array(m, "terms", c, "<f8", (n, N_REWARD_TERMS)),
         terminals=terminals,
-        final_obs=_array(m, "final_obs", c, "<f4", (ended, OBS_DIM)),
+        final_obs=_array(m, "final_obs", c, "<f4", (ended, _obs_width(m, "final_obs", 1))),
         done=_bool(m, "done", c),
     )
 
@@ -785,7 +807,7 @@ def _enc_state(s: OwnshipState) -> dict:
         "flight": s.flight,
         "step": _iint(s.step, "step"),
         "t": _fnum(s.t, "t"),
-        "obs": _arr_out(s.obs, "<f4", (OBS_DIM,), "obs"),
+        "obs": _arr_out(s.obs, "<f4", _obs_shape(s.obs, ()), "obs"),
         "lat": _fnum(s.lat, "lat"),
         "lon": _fnum(s.lon, "lon"),
         "p_casualty": _fnum(s.p_casualty, "p_casualty"),
@@ -809,7 +831,7 @@ def _enc_frame(f: Frame) -> dict:
         "step": _iint(f.step, "step"),
         "t": _fnum(f.t, "t"),
         "acids": list(f.acids),
-        "obs": _arr_out(f.obs, "<f4", (n, OBS_DIM), "obs"),
+        "obs": _arr_out(f.obs, "<f4", _obs_shape(f.obs, (n,)), "obs"),
         "modes": list(f.modes),
     }
     for k in _FRAME_F8:
@@ -842,7 +864,7 @@ def _enc_outcome(o: Outcome) -> dict:
         "reward": _arr_out(o.reward, "<f8", (n,), "reward"),
         "terms": _arr_out(o.terms, "<f8", (n, N_REWARD_TERMS), "terms"),
         "terminals": list(o.terminals),
-        "final_obs": _arr_out(o.final_obs, "<f4", (ended, OBS_DIM), "final_obs"),
+        "final_obs": _arr_out(o.final_obs, "<f4", _obs_shape(o.final_obs, (ended,)), "final_obs"),
         "done": bool(o.done) if isinstance(o.done, (bool, np.bool_)) else o.done,
     }
 

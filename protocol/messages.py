@@ -113,7 +113,8 @@ class OwnshipState:
     t: float
     """Sim time [s] since the episode window opened."""
     obs: np.ndarray
-    """Observation s_t, float32, shape (128,), raw units, order of ``sim_server.core.features.NAMES``."""
+    """Observation s_t, float32, shape (D,), raw units, order of ``sim_server.core.features.NAMES``: D = 128 on
+    nyc, 41 + 3 per vertiport of the sim's scenario (its ``info`` reply gives ``obs_dim``, ``feature_names``)."""
     lat: float
     """Latitude [deg], WGS84, in [-90, 90]."""
     lon: float
@@ -170,7 +171,7 @@ class Frame:
     flights: list[str]
     """Flight ids, (N,)."""
     obs: np.ndarray
-    """Observations, float32, shape (N, 128)."""
+    """Observations, float32, shape (N, D), D = the sim's ``obs_dim`` (128 on nyc)."""
     lat: np.ndarray
     """Latitude [deg], float64 (N,)."""
     lon: np.ndarray
@@ -330,7 +331,7 @@ class Outcome:
     """Terminal state each row reached during step k (one of TERMINAL_STATES), or "" (still flying), (N,)."""
     final_obs: np.ndarray
     """Final observation of each row whose flight ended (``terminals[i] != ""``), in row order, float32
-    (M, 128), raw units: its last state, to bootstrap a truncated return."""
+    (M, D), raw units: its last state, to bootstrap a truncated return."""
     done: bool
     """True when the episode window closed with this step (no frame of step k + 1 follows)."""
 

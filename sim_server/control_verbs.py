@@ -17,9 +17,7 @@ import zenoh
 import sim_server
 from protocol import (
     ACTION_NAMES,
-    FEATURE_NAMES,
     N_ACTIONS,
-    OBS_DIM,
     SCHEMA_VERSION,
     ControlReply,
     ControlRequest,
@@ -111,8 +109,8 @@ class ControlVerbs:
             "lockstep_timeout_s": self.opts.lockstep_timeout,
             "n_actions": N_ACTIONS,
             "action_names": list(ACTION_NAMES),
-            "obs_dim": OBS_DIM,
-            "feature_names": list(FEATURE_NAMES),
+            "obs_dim": sim.obs_dim,  # 128 on nyc: 41 + 3 per vertiport of the scenario
+            "feature_names": list(sim.obs_layout.names),
             "vertiports": [{"id": v, "name": n, "lat": float(la), "lon": float(lo)} for v, n, (la, lo) in
                            zip(sc.vertiport_ids, sc.vertiport_names, sc.vertiport_latlon.tolist(), strict=True)],
             "counters": dict(self.counters),

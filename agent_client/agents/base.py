@@ -31,7 +31,7 @@ class ObservationBatch:
     t: float
     ids: list[str]
     flights: list[str]
-    obs: np.ndarray  # (n, 128) float32, raw
+    obs: np.ndarray  # (n, D) float32, raw; D = 128 on nyc, 41 + 3 per vertiport of the scenario
     xy: np.ndarray  # (n, 2) [m]
     destination: np.ndarray  # (n,) vertiport index of the planned destination
     origin: np.ndarray  # (n,) vertiport index of departure

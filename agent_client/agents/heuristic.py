@@ -73,7 +73,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from sim_server.core.actions import NO_ACTION, Reroute
-from sim_server.core.features import INDEX, N_THETA, N_VERTIPORTS
+from sim_server.core.features import INDEX, N_THETA, observation_layout
 from sim_server.core.tasks import task_config
 from sim_server.core.vehicles import VMAX_MPS
 
@@ -83,7 +83,7 @@ from .planner import Plan, VertiportRoutes, route_planner, sample_segments
 
 P_H_THRESHOLD = 0.2
 
-# observation columns
+# observation columns (O_t and V_t: the same in every scenario's layout; the vertiport block is per scenario)
 _E, _EDOT, _TAS, _ACC, _HDG = INDEX["energy"], INDEX["energy_rate"], INDEX["tas_h"], INDEX["accel_h"], INDEX["heading"]
 _WN, _WE, _PC = INDEX["wind_north"], INDEX["wind_east"], INDEX["p_casualty"]
 _W1 = [INDEX["wpt1_dx"], INDEX["wpt1_dy"], INDEX["wpt1_p_hazard"], INDEX["wpt1_dist_dest"]]
@@ -91,8 +91,6 @@ _W2 = [INDEX["wpt2_dx"], INDEX["wpt2_dy"], INDEX["wpt2_p_hazard"], INDEX["wpt2_d
 _DEST_DIST, _DEST_P = INDEX["dest_dist"], INDEX["dest_p_hazard"]
 _RING0 = INDEX["ring00_p_hazard"]
 _OWN_P = INDEX["own_p_hazard"]
-_VP_DIST = np.array([INDEX[f"vp{i:02d}_dist"] for i in range(N_VERTIPORTS)])
-_VP_P = np.array([INDEX[f"vp{i:02d}_p_hazard"] for i in range(N_VERTIPORTS)])
 _PROBE_COLS = np.r_[_RING0 : _RING0 + N_THETA, _OWN_P]  # 20 ring probes then ownship
 
 V_FASTEST = float(VMAX_MPS.max())
@@ -140,6 +138,8 @@ class Algorithm1Agent(Agent):
         r = cfg.r_field_m
         self.probe_rel = np.vstack([np.column_stack([r * np.sin(ang), r * np.cos(ang)]), [[0.0, 0.0]]])
         self.planner = route_planner(context.scenario)
+        layout = observation_layout(context.scenario.n_vertiports)  # h_t: 3 columns per vertiport of the scenario
+        self._vp_dist, self._vp_p = layout.vp_dist, layout.vp_p_hazard
         self.memory: dict[str, Memory] = {}
         self._edge_cache: dict[tuple, np.ndarray] = {}  # memoised, never shared knowledge: see _knowledge_key
         self._trees: dict[tuple, dict] = {}
@@ -183,7 +183,7 @@ class Algorithm1Agent(Agent):
         short = rho * self.energy_margin / np.maximum(v, 0.1) > t_rem
         if self.accel_guard:
             # still accelerating after departure (at the departure point itself the acceleration reads 0)
-            at_origin = obs[np.arange(n), _VP_DIST[np.asarray(batch.origin, dtype=np.int64)]] < 1.0
+            at_origin = obs[np.arange(n), self._vp_dist[np.asarray(batch.origin, dtype=np.int64)]] < 1.0
             accelerating = (obs[:, _ACC] > 0.05) | at_origin
             hopeless = rho / V_FASTEST > t_rem
             energy_flag = np.where(accelerating, hopeless, short)
@@ -243,7 +243,7 @@ class Algorithm1Agent(Agent):
         return changed
 
     def _sense_vertiports(self, m: Memory, obs_row: np.ndarray) -> None:
-        p = obs_row[_VP_P]
+        p = obs_row[self._vp_p]
         for k in np.flatnonzero(p > self.p_floor):
             x, y = self.planner.vp_xy[k]
             m.add_sample(float(x), float(y), float(p_to_distance(p[k], self.sigma)))
@@ -320,8 +320,8 @@ class Algorithm1Agent(Agent):
     # -- planning --------------------------------------------------------------------------------
     def _candidates(self, row: np.ndarray, origin: int) -> np.ndarray:
         """Vertiports the aircraft may land at: P_H there ≤ threshold, not the departure while within d_goal."""
-        ok = row[_VP_P] <= self.threshold
-        if row[_VP_DIST[origin]] < self.d_goal * 1.05:
+        ok = row[self._vp_p] <= self.threshold
+        if row[self._vp_dist[origin]] < self.d_goal * 1.05:
             ok[origin] = False
         return ok
 
@@ -476,7 +476,7 @@ class Algorithm1Agent(Agent):
         """StraightReroute: the nearest vertiport whose straight path has risk ≤ threshold, else the least risky."""
         pl = self.planner
         ks = np.flatnonzero(cand)
-        dist = row[_VP_DIST[ks]].astype(float)
+        dist = row[self._vp_dist[ks]].astype(float)
         h = self._segments_h(m, np.repeat(xy[None, :], len(ks), axis=0), pl.vp_xy[ks], v)
         risk = h if self.risk_measure == "sum" else -np.expm1(-h)
         flyable = dist * self.energy_margin / max(v, 0.1) <= t_rem

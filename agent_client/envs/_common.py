@@ -11,7 +11,7 @@ from gymnasium import spaces
 
 from sim_server.core.actions import ACTION_NAMES, N_ACTIONS, NO_ACTION
 from sim_server.core.config import SimConfig, with_overrides
-from sim_server.core.features import FEATURES, OBS_DIM, SCALES
+from sim_server.core.features import FEATURES, N_VERTIPORTS, OBS_DIM, SCALES, layout_for_dim, observation_layout
 from sim_server.core.simulation import REWARD_TERMS
 from sim_server.core.tasks import task_config
 from sim_server.core.terminal import TERMINAL_STATES, WINDOW_END
@@ -25,10 +25,11 @@ MAX_DAY = 2**31 - 1  # traffic days drawn when ``days`` is None: 0 .. MAX_DAY - 
 RESET_OPTIONS = ("day",)
 
 
-def observation_space(normalise: bool) -> spaces.Box:
-    """The Box(128,) of one ownship observation: normalised (clipped to ±10) or raw (unbounded)."""
+def observation_space(normalise: bool, n_vertiports: int = N_VERTIPORTS) -> spaces.Box:
+    """The Box of one ownship observation of a scenario with ``n_vertiports`` vertiports (41 + 3 per vertiport:
+    Box(128,) on nyc): normalised (clipped to ±10) or raw (unbounded)."""
     lim = NORM_LIMIT if normalise else np.inf
-    return spaces.Box(low=-lim, high=lim, shape=(OBS_DIM,), dtype=np.float32)
+    return spaces.Box(low=-lim, high=lim, shape=(observation_layout(n_vertiports).dim,), dtype=np.float32)
 
 
 def action_space() -> spaces.Discrete:
@@ -131,7 +132,8 @@ def step_infos(ids: Sequence[str], codes: np.ndarray, terms: np.ndarray) -> dict
 
 def fast_normalise(raw: np.ndarray) -> np.ndarray:
     """:func:`sim_server.core.features.normalise` with one buffer (the same float32 values: divide, clip)."""
-    out = np.divide(raw, SCALES, dtype=np.float32)
+    scales = SCALES if raw.shape[-1] == OBS_DIM else layout_for_dim(raw.shape[-1]).scales
+    out = np.divide(raw, scales, dtype=np.float32)
     return np.clip(out, -NORM_LIMIT, NORM_LIMIT, out=out)
 
 

@@ -20,7 +20,7 @@ import numpy as np
 
 from sim_server.core.actions import UNSET, Reroute
 from sim_server.core.config import SimConfig
-from sim_server.core.features import OBS_DIM
+from sim_server.core.features import OBS_DIM, observation_layout
 from sim_server.core.scenario import Scenario, load_scenario
 from sim_server.core.simulation import REWARD_TERMS, EpisodeSpec, Simulation
 from sim_server.core.traffic import aircraft_id
@@ -59,9 +59,9 @@ class Frame:
         return self.live.t
 
 
-def empty_outcome() -> Outcome:
+def empty_outcome(obs_dim: int = OBS_DIM) -> Outcome:
     return Outcome(reward=np.zeros(0), terms=np.zeros((0, len(REWARD_TERMS))), terminal=np.zeros(0, np.int8),
-                   next_obs=np.zeros((0, OBS_DIM), np.float32))
+                   next_obs=np.zeros((0, obs_dim), np.float32))
 
 
 @runtime_checkable
@@ -100,7 +100,8 @@ class LocalBackend:
         self.scenario = scenario if scenario is not None else load_scenario(config.scenario)
         self.sim: Simulation | None = None
         self._live = np.zeros(0, dtype=np.int64)  # slots of the last frame's live rows
-        self._last_obs = np.zeros((0, OBS_DIM), np.float32)
+        self.obs_dim = observation_layout(self.scenario.n_vertiports).dim  # 128 on nyc
+        self._last_obs = np.zeros((0, self.obs_dim), np.float32)
 
     # ------------------------------------------------------------------ protocol
     def reset(self, seed: int, day: int | Sequence[int] = 0) -> Frame:

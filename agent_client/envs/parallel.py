@@ -129,7 +129,7 @@ class CMParallelEnv(ParallelEnv):
         self.normalise = bool(normalise)
         self.days = check_days(days)
         self.sim_seed = int(sim_seed)
-        self._obs_space = observation_space(self.normalise)
+        self._obs_space = observation_space(self.normalise, self._backend.scenario.n_vertiports)
         self._act_space = action_space()
         self.possible_agents: list[str] = []
         self.agents: list[str] = []

@@ -47,7 +47,7 @@ from protocol.zenoh_config import BLOCK, make_config
 from sim_server.control import ControlClient, ControlError, open_session
 from sim_server.core.actions import Reroute
 from sim_server.core.config import SimConfig
-from sim_server.core.features import OBS_DIM
+from sim_server.core.features import OBS_DIM, observation_layout
 from sim_server.core.routes import route_table
 from sim_server.core.scenario import Scenario, load_scenario
 from sim_server.core.simulation import REWARD_TERMS, STREAM_TRAFFIC, EpisodeSpec
@@ -151,6 +151,11 @@ class RemoteBackend:
             self.info = info
             self.config = self._check(info, task, config, overrides)
             self.scenario: Scenario = load_scenario(str(info["scenario"]))
+            self.obs_dim = observation_layout(self.scenario.n_vertiports).dim  # 128 on nyc
+            if int(info.get("obs_dim", self.obs_dim)) != self.obs_dim:
+                raise EnvError(f"remote backend: sim {sim_id!r} sends observations of {info.get('obs_dim')} "
+                               f"features, but its scenario {info['scenario']!r} has {self.obs_dim}")
+            self._live_obs = np.zeros((0, self.obs_dim), np.float32)
             if info.get("mode") != "lockstep":
                 raise EnvError(f"remote backend: sim {sim_id!r} at {self.endpoint} runs in {info.get('mode')!r} "
                                "mode; the envs need a sim that waits for their actions: `aamcm sim --mode lockstep`")
@@ -430,9 +435,9 @@ class RemoteBackend:
         outcome = None if out is None else self._outcome(out, f)
         if f is None:
             self._done = True
-            self._frame = _empty_frame(out.step + 1, out.t)
+            self._frame = _empty_frame(out.step + 1, out.t, self.obs_dim)
             live = batch_from_frame(self._frame, [], self.scenario)
-            self._live_obs = np.zeros((0, OBS_DIM), np.float32)
+            self._live_obs = np.zeros((0, self.obs_dim), np.float32)
             return EnvFrame(live=live, episode=np.zeros(0, dtype=np.int64), new=np.zeros(0, dtype=bool),
                             done=np.ones(1, dtype=bool), outcome=outcome)
         if f.owners is not None:
@@ -478,8 +483,8 @@ class RemoteBackend:
         return Outcome(reward=reward, terms=terms, terminal=terminal, next_obs=next_obs)
 
 
-def _empty_frame(step: int, t: float) -> Frame:
+def _empty_frame(step: int, t: float, obs_dim: int = OBS_DIM) -> Frame:
     z = np.zeros(0)
-    return Frame(step=step, t=t, acids=[], flights=[], obs=np.zeros((0, OBS_DIM), np.float32), lat=z, lon=z, alt_m=z,
+    return Frame(step=step, t=t, acids=[], flights=[], obs=np.zeros((0, obs_dim), np.float32), lat=z, lon=z, alt_m=z,
                  heading_deg=z, tas_mps=z, gs_mps=z, energy_kwh=z, energy_rate_kw=z, p_casualty=z, types=[],
                  origins=[], destinations=[], targets=[], modes=[])

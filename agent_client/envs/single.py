@@ -127,7 +127,7 @@ class CMEnv(gym.Env[np.ndarray, np.int64]):
         self.normalise = bool(normalise)
         self.days = check_days(days)
         self.sim_seed = int(sim_seed)
-        self.observation_space = observation_space(self.normalise)
+        self.observation_space = observation_space(self.normalise, self._backend.scenario.n_vertiports)
         self.action_space = action_space()
         self.ownship: str | None = None
         self.day: int | None = None

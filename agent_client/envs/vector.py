@@ -115,7 +115,7 @@ class CMVectorEnv:
         self.normalise = bool(normalise)
         self.days = check_days(days)
         self.sim_seed = int(sim_seed)
-        self.observation_space = observation_space(self.normalise)
+        self.observation_space = observation_space(self.normalise, self._backend.scenario.n_vertiports)
         self.action_space = action_space()
         self.episode_days: list[int] = []
         self._frame: Frame | None = None
@@ -153,7 +153,7 @@ class CMVectorEnv:
         self.episode_days = days
         frame = skip_idle(self._backend, self._backend.reset(self.sim_seed, days))
         self._frame = frame
-        return self._result(frame, empty_outcome())
+        return self._result(frame, empty_outcome(self.observation_space.shape[0]))
 
     def step(self, actions: np.ndarray | Sequence[int] | None) -> VectorStep:
         """One action per row of the last ``obs`` (ints 0..6; None = every aircraft ``no_action``)."""

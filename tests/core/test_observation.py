@@ -25,9 +25,9 @@ from sim_server.core.features import (
 )
 from sim_server.core.geo import KTS_TO_MPS, bearing_deg, wrap180
 from sim_server.core.hazards import LOSS_OF_CONTROL, NOFLY
-from sim_server.core.state import MODE_ROUTE
 from sim_server.core.scenario import load_scenario
 from sim_server.core.simulation import EpisodeSpec, Simulation
+from sim_server.core.state import MODE_ROUTE
 from sim_server.core.tasks import task_config
 from tests.core.simkit import OPEN_XY, make_sim, park, step
 from tests.scenario_example import write_example
@@ -71,7 +71,8 @@ def test_layout_follows_the_vertiport_count() -> None:
 def test_three_vertiport_scenario_observation(tmp_path) -> None:
     """The docs/scenario.md example: 41 + 9 features, the vertiport block filled for its 3 vertiports."""
     sc = load_scenario(write_example(tmp_path / "my_city"))
-    cfg = task_config("T3", **{"traffic.fleet_size": 4, "traffic.window_h": 0.2, "traffic.first_departure_spread_s": 0.0})
+    cfg = task_config("T3", **{"traffic.fleet_size": 4, "traffic.window_h": 0.2,
+                               "traffic.first_departure_spread_s": 0.0})
     sim = Simulation(cfg, sc, [EpisodeSpec(0, 0)])
     step(sim, 2)
     lay = sim.obs_layout
