@@ -5,28 +5,40 @@ air velocity and the wind (``ballistic.BallisticTable``), read the people in tha
 window's time of day (``population.PopulationRaster``) and set P_p = A_c / A_bin and
 P_c = 1 − (1 − P_p)^N. The same is done at the moment a flight ends (out of energy, loss of control),
 which gives the terminal P_c and the δT_population penalty. ``POPTIME hour`` overrides the clock.
+
+The population is chosen and read once, when the simulation is built (``population.load_population``: the
+scenario folder's own file, the synthetic NYC raster, a named file, or the explicit zero raster); a
+scenario that no population covers is refused there with one line. :func:`population_summary` says which
+one a config and scenario get, for the results and the logs.
 """
 
 from __future__ import annotations
 
 from functools import lru_cache
+from typing import Any
 
 import numpy as np
 
 from sim_server.core.errors import StackError
 
 from .ballistic import BallisticConfig, BallisticTable, casualty_probability
-from .population import PopulationRaster, load_raster, synthetic_nyc_raster
+from .population import PopulationRaster, cached_synthetic_nyc, load_population
 
 UPDATE_INTERVAL = 5.0  # [s], the decision interval
+PLUGIN_NAME = "ground_risk"
 
 
-@lru_cache(maxsize=4)
 def _synthetic(lat0: float, lon0: float) -> PopulationRaster:
-    from sim_server.core.geo import Projection
+    """The synthetic NYC raster in the plane centred on (lat0, lon0) (kept for the agents that hold it)."""
+    return cached_synthetic_nyc(lat0, lon0)
 
-    # 80 km square: holds practically all of the modelled population (40 km misses ~5 %)
-    return synthetic_nyc_raster(Projection(lat0, lon0), extent_m=80000.0)
+
+def population_summary(config, scenario) -> dict[str, Any] | None:
+    """None when ``config`` has no ground risk; else which population ``scenario`` is flown over (the
+    ``ground_risk`` block of results.json). Raises ConfigError when no population covers the scenario."""
+    if PLUGIN_NAME not in config.plugins:
+        return None
+    return load_population(config.ground_risk.raster, scenario).as_dict()
 
 
 @lru_cache(maxsize=2)
@@ -37,13 +49,8 @@ def _table(config: BallisticConfig) -> BallisticTable:
 def _data(sim) -> dict:
     d = sim.plugin_data.get("ground_risk")
     if d is None:
-        cfg = sim.config.ground_risk
-        proj = sim.scenario.projection
-        if cfg.raster == "synthetic_nyc":
-            raster = _synthetic(proj.lat0, proj.lon0)
-        else:
-            raster = load_raster(cfg.raster, proj)  # read once per simulation, at construction
-        d = {"raster": raster, "table": _table(BallisticConfig()), "hour": None}
+        choice = load_population(sim.config.ground_risk.raster, sim.scenario)  # once, at construction
+        d = {"raster": choice.raster, "population": choice, "table": _table(BallisticConfig()), "hour": None}
         sim.plugin_data["ground_risk"] = d
     return d
 

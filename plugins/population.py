@@ -57,9 +57,14 @@ Midtown              984,024   40.7549, -73.9840      sigma 1.0 km x 0.8 km, bea
 Lower Manhattan      421,725   40.7075, -74.0100      sigma 0.6 km, isotropic
 =================  ==========  =====================  ====================================
 
-Not modelled: water (the Gaussians spill over the rivers and the harbour, so bins on water carry
-people: conservative for ground risk), parks, airports, the real street-level structure, people
-outside these seven areas (Long Island, Westchester, the rest of New Jersey), sheltering by buildings.
+Land only (``land_only=True``, the default): every component is multiplied by the land fraction of each
+bin, read from the shipped NYC land/water mask (:func:`nyc_land_mask`, ``sim_server/core/data/
+nyc_land_mask.npz``: OpenStreetMap land polygons rasterised at 1/2400 degree, about 46 m x 35 m, built by
+``tools/build_nyc_land_mask.py``), and then scaled back up so that its mass on the raster is what it was
+before: each area keeps its census total, spread over its land only. Nobody lives on the rivers, the
+harbour or the sea; points outside the mask's box count as land. Not modelled: parks, airports, lakes and
+reservoirs (land to the mask), the real street-level structure, people outside these seven areas (Long
+Island, Westchester, the rest of New Jersey), sheltering by buildings.
 The raster is centred on ``RASTER_CENTRE_LATLON`` (40.725, -73.975); it is a square of side
 ``extent_m`` with its corner snapped to the ``cell_m`` grid of the local plane. With the default 40 km
 side about 95 % of the modelled people fall inside it; an 80 km side holds practically all of them.
@@ -68,21 +73,33 @@ User rasters (:func:`load_raster`): ``.npz`` with ``lat0``, ``lon0`` (lower-left
 ``cell_m``, ``residential`` (ny, nx) people per bin (row 0 south) and optionally ``daytime``
 (defaults to ``residential``); the grid is placed in the local plane by projecting its corner, an
 approximation that ignores the small rotation between the grid and local north away from the
-projection centre. GeoTIFF (``.tif``/``.tiff``, needs the optional ``tifffile`` package): a north-up
+projection centre. GeoTIFF (``.tif``/``.tiff``, read with ``tifffile``, a dependency of the package): a north-up
 raster in geographic coordinates (EPSG:4326, e.g. WorldPop "people per pixel"), with the GeoTIFF
 ModelPixelScale and ModelTiepoint tags; every pixel's people are put into the 100 m local bin that
 holds the pixel centre (counts are conserved, positions are good to about one bin).
+
+Which population a simulation uses (:func:`load_population`, the ``ground_risk.raster`` setting):
+``auto`` (the default) takes the scenario folder's own ``population.tif``/``.tiff``/``.npz`` if it has
+one, else the synthetic NYC raster; ``synthetic_nyc`` or a file path name one; ``zero`` is the explicit
+zero-population raster (nobody on the ground, every P_c 0). A population that does not cover every
+vertiport of the scenario is refused with one line (:class:`~sim_server.core.errors.ConfigError`).
 """
 
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import dataclass
+from functools import cached_property, lru_cache
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
+from sim_server.core.errors import ConfigError
 from sim_server.core.geo import Projection
+
+log = logging.getLogger(__name__)
 
 # ---- time-of-day weight -----------------------------------------------------------------------------
 DAY_RAMP_UP_H = (6.0, 9.0)  # [h] the weight rises from 0 to 1 over this interval
@@ -259,9 +276,12 @@ def _gaussian_grid(area: GaussianArea, cx: float, cy: float, xs: np.ndarray, ys:
 
 
 def synthetic_nyc_raster(
-    projection: Projection, cell_m: float = DEFAULT_CELL_M, extent_m: float = 40000.0
+    projection: Projection, cell_m: float = DEFAULT_CELL_M, extent_m: float = 40000.0, land_only: bool = True
 ) -> PopulationRaster:
-    """The synthetic NYC population raster (module doc), a square of side ``extent_m`` [m]."""
+    """The synthetic NYC population raster (module doc), a square of side ``extent_m`` [m].
+
+    ``land_only`` (default): each component is spread over the land of the shipped NYC mask only, keeping
+    its mass on the raster; ``False`` gives the plain Gaussians, which put people on the water too."""
     if not (cell_m > 0 and extent_m >= cell_m):
         raise ValueError(f"need cell_m > 0 and extent_m >= cell_m, got {cell_m}, {extent_m}")
     comps = [a for a, _ in NYC_RESIDENTIAL] + list(NYC_EMPLOYMENT)
@@ -273,21 +293,202 @@ def synthetic_nyc_raster(
     y0 = math.floor((float(py[0]) - 0.5 * n * cell_m) / cell_m) * cell_m
     xs = x0 + (np.arange(n) + 0.5) * cell_m
     ys = y0 + (np.arange(n) + 0.5) * cell_m
+    land = nyc_land_mask().fraction(projection, x0, y0, cell_m, n, n) if land_only else None
+
+    def spread(area: GaussianArea, k: int) -> np.ndarray:
+        g = _gaussian_grid(area, float(px[k]), float(py[k]), xs, ys)
+        if land is None:
+            return g
+        on_land = g * land
+        kept = float(on_land.sum())
+        return on_land * (float(g.sum()) / kept) if kept > 0 else on_land  # the same mass, on land only
+
     res = np.zeros((n, n))
     day = np.zeros((n, n))
     for k, (area, ratio) in enumerate(NYC_RESIDENTIAL):
-        g = _gaussian_grid(area, float(px[k + 1]), float(py[k + 1]), xs, ys)
+        g = spread(area, k + 1)
         res += g
         day += ratio * g
     off = len(NYC_RESIDENTIAL) + 1
     for k, area in enumerate(NYC_EMPLOYMENT):
-        day += _gaussian_grid(area, float(px[off + k]), float(py[off + k]), xs, ys)
+        day += spread(area, off + k)
     return PopulationRaster(x0, y0, cell_m, res.astype(np.float32), day.astype(np.float32))
 
 
+# [m] side of the simulator's synthetic raster: it holds practically all modelled people and every vertiport of
+# the shipped nyc scenario (Republic Airport, Farmingdale, lies 47 km east of the projection centre)
+SYNTHETIC_EXTENT_M = 100000.0
+
+
+@lru_cache(maxsize=4)
+def cached_synthetic_nyc(lat0: float, lon0: float) -> PopulationRaster:
+    """The simulator's synthetic NYC raster (100 km square, land only) in the plane centred on (lat0, lon0),
+    built once per process and centre."""
+    return synthetic_nyc_raster(Projection(lat0, lon0), extent_m=SYNTHETIC_EXTENT_M)
+
+
+# ---- land / water -----------------------------------------------------------------------------------
+LAND_MASK_FILE = "nyc_land_mask.npz"  # in the package data of sim_server.core (tools/build_nyc_land_mask.py)
+
+
+@dataclass(frozen=True, eq=False)
+class LandMask:
+    """A land/water bit per cell of a regular latitude/longitude grid (row 0 south, column 0 west).
+
+    Cell (j, i) spans ``lat_min + j/cells_per_deg`` to ``+1/cells_per_deg`` and the same in longitude.
+    Points outside the grid count as land (the mask says nothing there)."""
+
+    lat_min: float
+    lon_min: float
+    cells_per_deg: float
+    land: np.ndarray  # (ny, nx) bool
+    source: str = ""
+
+    @property
+    def box(self) -> tuple[float, float, float, float]:
+        """(lat_min, lat_max, lon_min, lon_max) [deg]."""
+        ny, nx = self.land.shape
+        return (self.lat_min, self.lat_min + ny / self.cells_per_deg, self.lon_min,
+                self.lon_min + nx / self.cells_per_deg)
+
+    def is_land(self, lat: np.ndarray | float, lon: np.ndarray | float) -> np.ndarray:
+        """Land (True) or water at each point [deg]; outside the grid: True."""
+        lat, lon = np.broadcast_arrays(np.asarray(lat, dtype=float), np.asarray(lon, dtype=float))
+        return self._lookup((lon - self.lon_min) * self.cells_per_deg, (lat - self.lat_min) * self.cells_per_deg)
+
+    def _lookup(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """Land at mask-cell coordinates (u east, v north) [cells]; outside the grid: land."""
+        return self._lookup_in(self.land, u, v, True)
+
+    @staticmethod
+    def _lookup_in(grid: np.ndarray, u: np.ndarray, v: np.ndarray, outside: bool) -> np.ndarray:
+        ny, nx = grid.shape
+        if u.size and u.min() >= 0 and v.min() >= 0 and u.max() < nx and v.max() < ny:  # all inside: no masking
+            return np.take(grid.reshape(-1), v.astype(np.intp) * nx + u.astype(np.intp))
+        inside = (u >= 0) & (u < nx) & (v >= 0) & (v < ny)
+        i = np.where(inside, u, 0).astype(np.intp)
+        j = np.where(inside, v, 0).astype(np.intp)
+        np.minimum(i, nx - 1, out=i)
+        np.minimum(j, ny - 1, out=j)
+        return np.where(inside, grid[j, i], outside)
+
+    def fraction(self, projection: Projection, x0: float, y0: float, cell_m: float, nx: int, ny: int,
+                 sub: int = 4) -> np.ndarray:
+        """(ny, nx) land fraction of the bins of a local grid (corner (x0, y0) [m], side ``cell_m``), from
+        ``sub`` x ``sub`` points per bin."""
+        u, v = _grid_in_cells(projection, x0, y0, cell_m, nx, ny, self.lon_min, self.lat_min, self.cells_per_deg)
+        # d(u, v)/d(x, y) [cells per metre] at the middle of the grid: across 80 km it changes by < 1 %, and it
+        # only places the sub-points inside a bin (offsets <= cell_m/2), so a constant one is exact to < 1 m
+        jm, im = ny // 2, nx // 2
+        i1, j1 = min(im + 1, nx - 1), min(jm + 1, ny - 1)
+        dx = max(i1 - im, 1) * cell_m
+        dy = max(j1 - jm, 1) * cell_m
+        du_dx, dv_dx = (u[jm, i1] - u[jm, im]) / dx, (v[jm, i1] - v[jm, im]) / dx
+        du_dy, dv_dy = (u[j1, im] - u[jm, im]) / dy, (v[j1, im] - v[jm, im]) / dy
+        centre = self._lookup(u, v)
+        frac = centre.astype(np.float32)
+        # only bins near a shore can be mixed: there, average sub x sub points (the rest is all land or water)
+        near = self._lookup_in(self.near_shore, u, v, False)
+        if near.any():
+            uu, vv = u[near], v[near]
+            acc = np.zeros(uu.shape, dtype=np.float32)
+            offs = ((np.arange(sub) + 0.5) / sub - 0.5) * cell_m
+            for oy in offs:
+                for ox in offs:
+                    acc += self._lookup(uu + float(du_dx * ox + du_dy * oy), vv + float(dv_dx * ox + dv_dy * oy))
+            frac[near] = acc / np.float32(sub * sub)
+        return frac
+
+    @cached_property
+    def near_shore(self) -> np.ndarray:
+        """(ny, nx) bool: cells within 2 cells (about 70-90 m) of a land/water change, the only places where a
+        100 m bin can be part land, part water."""
+        land = self.land
+        edge = np.zeros_like(land)
+        edge[:, 1:] |= land[:, 1:] != land[:, :-1]
+        edge[:, :-1] |= land[:, 1:] != land[:, :-1]
+        edge[1:, :] |= land[1:, :] != land[:-1, :]
+        edge[:-1, :] |= land[1:, :] != land[:-1, :]
+        out = edge.copy()
+        for r in (1, 2):  # grow by 2 cells along both axes (a 5 x 5 box)
+            out[:, r:] |= edge[:, :-r]
+            out[:, :-r] |= edge[:, r:]
+        grown = out.copy()
+        for r in (1, 2):
+            grown[r:, :] |= out[:-r, :]
+            grown[:-r, :] |= out[r:, :]
+        grown.setflags(write=False)
+        return grown
+
+
+def _grid_in_cells(projection: Projection, x0: float, y0: float, cell_m: float, nx: int, ny: int,
+                   lon_min: float, lat_min: float, cells_per_deg: float, stride: int = 10
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Mask-cell coordinates (u east, v north) of every bin centre of a local grid: projected exactly every
+    ``stride`` bins and interpolated linearly between (the projection bends by < 1 cm over 1 km)."""
+
+    def nodes(n: int) -> np.ndarray:
+        return np.unique(np.append(np.arange(0, n, stride), n - 1)).astype(float)
+
+    ci, cj = nodes(nx), nodes(ny)
+    cx = x0 + (ci + 0.5) * cell_m
+    cy = y0 + (cj + 0.5) * cell_m
+    lat, lon = projection.to_latlon(*np.meshgrid(cx, cy))
+    cu = (np.asarray(lon) - lon_min) * cells_per_deg  # (len(cj), len(ci))
+    cv = (np.asarray(lat) - lat_min) * cells_per_deg
+    wx = _interp_matrix(np.arange(nx, dtype=float), ci)  # (nx, len(ci))
+    wy = _interp_matrix(np.arange(ny, dtype=float), cj)  # (ny, len(cj))
+    return wy @ cu @ wx.T, wy @ cv @ wx.T
+
+
+def _interp_matrix(fine: np.ndarray, coarse: np.ndarray) -> np.ndarray:
+    """(len(fine), len(coarse)) weights of linear interpolation from increasing ``coarse`` positions."""
+    w = np.zeros((len(fine), len(coarse)))
+    if len(coarse) == 1:
+        w[:, 0] = 1.0
+        return w
+    k = np.clip(np.searchsorted(coarse, fine, side="right") - 1, 0, len(coarse) - 2)
+    t = (fine - coarse[k]) / (coarse[k + 1] - coarse[k])
+    rows = np.arange(len(fine))
+    w[rows, k] = 1.0 - t
+    w[rows, k + 1] = t
+    return w
+
+
+@lru_cache(maxsize=1)
+def nyc_land_mask() -> LandMask:
+    """The shipped NYC land/water mask (docs/ground_risk.md, "Land and water")."""
+    ref = resources.files("sim_server.core").joinpath("data", LAND_MASK_FILE)
+    with resources.as_file(ref) as path, np.load(path, allow_pickle=False) as z:
+        ny, nx = (int(v) for v in z["shape"])
+        land = np.unpackbits(z["bits"], count=ny * nx).reshape(ny, nx).astype(bool)
+        mask = LandMask(float(z["lat_min"]), float(z["lon_min"]), float(z["cells_per_deg"]), land, str(z["source"]))
+    land.setflags(write=False)
+    return mask
+
+
 # ---- user rasters -----------------------------------------------------------------------------------
+RASTER_AUTO = "auto"  # the scenario folder's population file, else the synthetic NYC raster
+RASTER_SYNTHETIC_NYC = "synthetic_nyc"
+RASTER_ZERO = "zero"  # nobody on the ground: asked for explicitly (``--zero-population``)
+SCENARIO_POPULATION_FILES = ("population.tif", "population.tiff", "population.npz")
+
+
+def zero_raster() -> PopulationRaster:
+    """The zero-population raster: one empty bin; every point, inside or out, has nobody."""
+    return PopulationRaster(0.0, 0.0, DEFAULT_CELL_M, np.zeros((1, 1)), np.zeros((1, 1)))
+
+
 def load_raster(path: str | Path, projection: Projection) -> PopulationRaster:
-    """A user population raster from ``.npz`` or GeoTIFF (module doc); a bad file raises ValueError."""
+    """A user population raster from ``.npz`` or GeoTIFF (module doc); a bad file raises ValueError.
+
+    The setting names are accepted too, for callers that know only a projection: ``zero`` gives
+    :func:`zero_raster`, ``synthetic_nyc`` and ``auto`` the synthetic NYC raster (with no scenario folder to
+    look in, ``auto`` has nothing else to take); :func:`load_population` is the full rule."""
+    if str(path) == RASTER_ZERO:
+        return zero_raster()
+    if str(path) in (RASTER_AUTO, RASTER_SYNTHETIC_NYC):
+        return cached_synthetic_nyc(projection.lat0, projection.lon0)
     p = Path(path)
     suffix = p.suffix.lower()
     if suffix in (".tif", ".tiff"):
@@ -382,10 +583,92 @@ def _load_geotiff(p: Path, projection: Projection, cell_m: float = DEFAULT_CELL_
     lat = lat_tl - (rows + 0.5 - j0) * dlat
     lon = lon_tl + (cols + 0.5 - i0) * dlon
     x, y = projection.to_xy(lat, lon)
-    x0 = math.floor(float(x.min()) / cell_m) * cell_m
-    y0 = math.floor(float(y.min()) / cell_m) * cell_m
+    # the local grid spans the file's whole footprint (its corners and edge midpoints), empty pixels included:
+    # that is the area the file covers, which the coverage check of the vertiports reads
+    h, w = img.shape
+    edge_r = np.array([0, 0, 0, h / 2, h / 2, h, h, h]) - j0
+    edge_c = np.array([0, w / 2, w, 0, w, 0, w / 2, w]) - i0
+    ex, ey = projection.to_xy(lat_tl - edge_r * dlat, lon_tl + edge_c * dlon)
+    x0 = math.floor(float(min(ex.min(), x.min())) / cell_m) * cell_m
+    y0 = math.floor(float(min(ey.min(), y.min())) / cell_m) * cell_m
     ii = ((x - x0) // cell_m).astype(np.intp)
     jj = ((y - y0) // cell_m).astype(np.intp)
-    nx, ny = int(ii.max()) + 1, int(jj.max()) + 1
+    nx = max(int(ii.max()) + 1, math.ceil((float(ex.max()) - x0) / cell_m))
+    ny = max(int(jj.max()) + 1, math.ceil((float(ey.max()) - y0) / cell_m))
     grid = np.bincount(jj * nx + ii, weights=img[rows, cols], minlength=nx * ny).reshape(ny, nx)
     return PopulationRaster(x0, y0, cell_m, grid.astype(np.float32), grid.astype(np.float32))
+
+
+# ---- which population a scenario flies over -----------------------------------------------------------
+@dataclass(frozen=True)
+class PopulationChoice:
+    """The population a simulation uses and where it came from (reported in results and logs)."""
+
+    raster: PopulationRaster
+    kind: str  # "scenario_file", "file", "synthetic_nyc" or "zero"
+    source: str  # the file, or a short name of the model
+
+    @property
+    def description(self) -> str:
+        return {
+            "scenario_file": f"the scenario's own population file {self.source}",
+            "file": f"the population file {self.source}",
+            "synthetic_nyc": "the synthetic NYC raster (land only)",
+            "zero": "ZERO population (asked for with --zero-population / ground_risk.raster=zero): nobody on "
+                    "the ground, every P_c is 0",
+        }[self.kind]
+
+    def as_dict(self) -> dict[str, object]:
+        return {"population": self.kind, "source": self.source, "zero_population": self.kind == "zero",
+                "description": self.description}
+
+
+def scenario_population_file(scenario) -> Path | None:
+    """The population file in the scenario's folder (``population.tif``, ``.tiff`` or ``.npz``), or None."""
+    folder = (getattr(scenario, "notes", None) or {}).get("source")
+    if not folder:
+        return None
+    for name in SCENARIO_POPULATION_FILES:
+        f = Path(str(folder)) / name
+        if f.is_file():
+            return f
+    return None
+
+
+def choose_population(setting: str, scenario) -> tuple[str, str]:
+    """(kind, source) of the ``ground_risk.raster`` ``setting`` for ``scenario``, without reading a file."""
+    setting = str(setting)
+    if setting == RASTER_ZERO:
+        return "zero", RASTER_ZERO
+    if setting == RASTER_SYNTHETIC_NYC:
+        return "synthetic_nyc", RASTER_SYNTHETIC_NYC
+    if setting == RASTER_AUTO:
+        f = scenario_population_file(scenario)
+        return ("scenario_file", str(f)) if f is not None else ("synthetic_nyc", RASTER_SYNTHETIC_NYC)
+    return "file", setting
+
+
+def load_population(setting: str, scenario) -> PopulationChoice:
+    """The population raster of ``scenario`` under the ``ground_risk.raster`` ``setting`` (module doc).
+
+    Raises ConfigError, one line, when the raster leaves a vertiport of the scenario uncovered (a scenario
+    outside New York with no population of its own), and ValueError for a bad file."""
+    kind, source = choose_population(setting, scenario)
+    proj = scenario.projection
+    if kind == "zero":
+        log.warning("ground risk runs with a ZERO-population raster (asked for explicitly): every P_c is 0")
+        return PopulationChoice(zero_raster(), kind, source)
+    raster = cached_synthetic_nyc(proj.lat0, proj.lon0) if kind == "synthetic_nyc" else load_raster(source, proj)
+    choice = PopulationChoice(raster, kind, source)
+    x_min, x_max, y_min, y_max = raster.extent
+    xy = np.asarray(scenario.vertiport_xy, dtype=float)
+    out = [v for v, (x, y) in zip(scenario.vertiport_ids, xy.tolist(), strict=True)
+           if not (x_min <= x < x_max and y_min <= y < y_max)]
+    if out:
+        shown = ", ".join(out[:3]) + (f" and {len(out) - 3} more" if len(out) > 3 else "")
+        raise ConfigError(
+            f"ground risk is on but no population covers scenario {scenario.name!r}: {len(out)} of "
+            f"{len(xy)} vertiports ({shown}) lie outside {choice.description}; put population.tif or "
+            "population.npz in the scenario folder, set ground_risk.raster to a file, or pass "
+            "--zero-population to fly with nobody on the ground")
+    return choice

@@ -155,7 +155,8 @@ class ControlVerbs:
         scenario = self.scenario if scen_name == o.scenario else load_scenario(scen_name)
         energy = a.get("energy") or self.sim.config.energy.initial_kwh
         config = build_config(task, scenario=scen_name, energy=energy, placement=o.placement,
-                              window_h=self.sim.config.traffic.window_h, fleet=self.sim.config.traffic.fleet_size)
+                              window_h=self.sim.config.traffic.window_h, fleet=self.sim.config.traffic.fleet_size,
+                              zero_population=o.zero_population)
         seed = a.get("seed", self.seed)
         day = a.get("day", self.day)
         self._abort_step_requests("interrupted by reset")

@@ -37,10 +37,13 @@ def build_config(
     window_h: float | None = None,
     fleet: int | None = None,
     overrides: dict[str, Any] | None = None,
+    zero_population: bool = False,
 ) -> SimConfig:
     """The config of curriculum ``task`` with the hazard ``placement`` (``busiest``: the paper's evaluation,
     a static field where most traffic crosses; ``random_node``: training), the initial-energy range, and
-    optionally a shorter window or a smaller fleet (tests)."""
+    optionally a shorter window or a smaller fleet (tests). ``zero_population`` (``--zero-population``): fly
+    ground risk over the zero-population raster, the explicit way to run T5 on a scenario that no population
+    covers (docs/ground_risk.md)."""
     if str(task).upper() not in TASKS:
         raise ConfigError(f"unknown task {task!r}; expected one of {', '.join(TASKS)}")
     if placement not in PLACEMENTS:
@@ -59,6 +62,8 @@ def build_config(
         if not 1 <= fleet <= 4096:
             raise ConfigError(f"fleet must be in 1..4096, got {fleet}")
         ov["traffic.fleet_size"] = int(fleet)
+    if zero_population:
+        ov["ground_risk.raster"] = "zero"
     ov.update(overrides or {})
     return task_config(str(task).upper(), scenario=str(scenario), **ov)
 

@@ -101,6 +101,7 @@ class ServerOptions:
     routes: bool = True
     record: str | None = None
     summary: bool = True
+    zero_population: bool = False  # T5 over the zero-population raster (docs/ground_risk.md)
 
     def check(self) -> None:
         if self.mode not in MODES:
@@ -186,7 +187,8 @@ class SimServer(InboundMessages, ControlVerbs):
         self._missing = 0
         self._deferred: np.ndarray | None = None  # slots spawned by the last step, events not yet published
         self._new_episode(build_config(opts.task, scenario=opts.scenario, energy=opts.energy,
-                                       placement=opts.placement, window_h=opts.window_h, fleet=opts.fleet),
+                                       placement=opts.placement, window_h=opts.window_h, fleet=opts.fleet,
+                                       zero_population=opts.zero_population),
                           load_scenario(opts.scenario), opts.seed, opts.day, publish=False)
         self.fallback_agent(opts.fallback)  # fail early on a bad --fallback
 

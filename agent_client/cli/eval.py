@@ -43,6 +43,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", default="0", metavar="S", help="run seed shared by all agents (default: %(default)s)")
     p.add_argument("--out", default="out/eval", metavar="DIR", help="output folder (default: %(default)s)")
     p.add_argument("--scenario", default="nyc", metavar="NAME|PATH", help="scenario (default: %(default)s)")
+    p.add_argument("--zero-population", action="store_true",
+                   help="T5: fly ground risk over a zero-population raster (nobody on the ground, every P_c 0), "
+                        "for a scenario that no population covers; every output says so")
     # hidden: for tests and quick looks
     p.add_argument("--window-h", default=None, help=argparse.SUPPRESS)
     p.add_argument("--chunk", default=None, help=argparse.SUPPRESS)
@@ -79,8 +82,10 @@ def split_agents(text: str) -> list[str]:
 def parse_args(args: argparse.Namespace) -> dict[str, Any]:
     """Check every argument; a bad one raises ValueError with a one-line reason (exit status 2)."""
     from agent_client.agents import AgentContext, available, make_agent, parse_kind
+    from agent_client.evaluation.summary import ground_risk_block
+    from plugins.ground_risk import population_summary
     from sim_server.core.scenario import load_scenario
-    from sim_server.episode import parse_energy
+    from sim_server.episode import build_config, parse_energy
 
     task = str(args.task).upper()
     if task not in TASKS:
@@ -110,8 +115,12 @@ def parse_args(args: argparse.Namespace) -> dict[str, Any]:
         if kind not in kinds:
             raise ValueError(f"unknown agent kind {kind!r}; available: {', '.join(sorted(kinds))}")
         make_agent(spec, AgentContext(scenario, task))  # options and checkpoints fail here, not in a worker
+    zero = bool(getattr(args, "zero_population", False))
+    cfg = build_config(task, scenario=args.scenario, zero_population=zero)
+    population = population_summary(cfg, scenario)  # refuses, here, a T5 scenario that no population covers
     return {"task": task, "days": days, "workers": workers, "seed": seed, "energy": energy, "window_h": window_h,
-            "chunk": chunk, "agents": agents, "scenario": args.scenario, "out": Path(args.out)}
+            "chunk": chunk, "agents": agents, "scenario": args.scenario, "out": Path(args.out),
+            "zero_population": zero, "ground_risk": ground_risk_block(task, cfg.to_dict(), population)}
 
 
 def chunk_days(days: int, n_agents: int, workers: int, chunk: int | None = None) -> int:
@@ -142,7 +151,8 @@ def run_chunk(job: dict[str, Any], progress=None) -> dict[str, Any]:
     tracks = 0 in days
     scenario = load_scenario(job["scenario"])
     cfg = build_config(job["task"], scenario=job["scenario"], energy=job["energy"], placement="busiest",
-                       window_h=job["window_h"], overrides={"record_tracks": tracks})
+                       window_h=job["window_h"], overrides={"record_tracks": tracks},
+                       zero_population=job.get("zero_population", False))
     sim = Simulation(cfg, scenario, [EpisodeSpec(job["seed"], d) for d in days])
     agent = make_agent(job["agent"], AgentContext(scenario, job["task"]))
     horizon = max(1, sim.horizon_k)
@@ -245,7 +255,8 @@ def evaluate(opts: dict[str, Any], show_progress: bool = True, figures: bool = T
         for start in range(0, days, chunk):
             jobs.append({"index": len(jobs), "agent": agent, "days": list(range(start, min(days, start + chunk))),
                          "task": opts["task"], "energy": opts["energy"], "seed": opts["seed"],
-                         "scenario": opts["scenario"], "window_h": opts["window_h"]})
+                         "scenario": opts["scenario"], "window_h": opts["window_h"],
+                         "zero_population": opts.get("zero_population", False)})
     # longest first (an agent that acts costs several times the nominal one), so the workers finish together
     jobs.sort(key=lambda j: (parse_kind(j["agent"])[0] == "nominal", j["index"]))
     results = _run_jobs(jobs, opts["workers"], float(days * len(agents)), show_progress)
@@ -278,16 +289,19 @@ def evaluate(opts: dict[str, Any], show_progress: bool = True, figures: bool = T
     extra = {"scenario": opts["scenario"], "workers": opts["workers"], "chunk_days": chunk, "fleet": fleet,
              "window_h": window_h, "hazard_placement": "busiest", "n_boot": 1000, "comparisons": comparisons,
              "per_day_terminal_counts": per_day, "day0_hazards": hazards}
+    if "ground_risk" in opts:
+        extra["ground_risk"] = opts["ground_risk"]
     doc = results_document(cols, task=opts["task"], days=days, energy_kwh=opts["energy"], seed=opts["seed"],
                            wall_time_s=wall, extra=extra)
     (out / "results.json").write_text(json.dumps(doc, indent=1))
     (out / "results.csv").write_text(results_csv(doc))
     (out / "results.md").write_text(results_markdown(doc))
     if figures:
-        from agent_client.evaluation.figures import terminal_states_figure, track_map
+        from agent_client.evaluation.figures import ground_risk_figure, terminal_states_figure, track_map
         from sim_server.core.scenario import load_scenario
 
         terminal_states_figure(doc, out / "terminal_states.png")
+        ground_risk_figure(doc, out / "ground_risk.png")  # only where ground risk was modelled (T5)
         if tracks:
             lo, hi = opts["energy"]
             track_map(load_scenario(opts["scenario"]), hazards, tracks, out / "tracks_day0.png",
@@ -305,5 +319,6 @@ def run(args: argparse.Namespace) -> int:
     flights = sum(a["flights"] for a in doc["agents"].values())
     print(f"\n{len(opts['agents'])} agents × {opts['days']} days, {flights} flights in {doc['wall_time_s']:.1f} s "
           f"({opts['workers']} workers); wrote {opts['out']}/results.json, results.csv, results.md"
-          + ("" if args.no_figures else ", terminal_states.png, tracks_day0.png"))
+          + ("" if args.no_figures else ", terminal_states.png, tracks_day0.png"
+             + (", ground_risk.png" if doc["ground_risk"].get("modelled") else "")))
     return 0

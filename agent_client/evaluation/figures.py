@@ -5,6 +5,9 @@
 - :func:`track_map`: per agent, one traffic day's tracks coloured by terminal state over the corridor
   network, the vertiports and the hazard field P_H drawn as a colour map; a second row zooms on the
   loss-of-control field.
+- :func:`ground_risk_figure`: only where ground risk was modelled (T5): per agent, the expected casualty
+  events per 3-h window of the falls (by fall state) and the mean P_c per fall, beside the P_c landed flights
+  would have had if they had fallen where they landed. Nothing is drawn (no file) where it was not.
 """
 
 from __future__ import annotations
@@ -164,5 +167,70 @@ def track_map(scenario, hazards: Sequence[dict[str, Any]], tracks: dict[str, lis
     fig.tight_layout(rect=(0, 0.03, 1, 0.97))
     path = Path(path)
     fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def ground_risk_figure(doc: dict[str, Any], path: str | Path) -> Path | None:
+    """The ground-risk figure of ``doc`` written to ``path`` (PNG), or None (nothing written) when the document
+    did not model ground risk. A figure that is None for an agent is drawn as a dash, never as 0."""
+    from .summary import DASH, population_note, window_label
+
+    gr = doc.get("ground_risk") or {}
+    if not gr.get("modelled"):
+        return None
+    plt = _plt()
+    agents = list(doc["agents"])
+    x = np.arange(len(agents))
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(4.0 + 2.4 * len(agents), 4.6))
+
+    def value(v: float | None) -> float:
+        return float("nan") if v is None else float(v)
+
+    def dash(ax, xi: float, v: float | None) -> None:
+        if v is None:
+            ax.text(xi, 0.0, DASH, ha="center", va="bottom", fontsize=12)
+
+    bottom = np.zeros(len(agents))
+    for name in ("loss_of_control", "out_of_energy"):
+        vals = [doc["agents"][a]["falls"]["by_state"][name]["expected_casualty_events_per_window"] for a in agents]
+        v = np.array([value(t) for t in vals])
+        ax1.bar(x, np.nan_to_num(v), 0.6, bottom=bottom, color=COLOURS[name], label=LABELS[name])
+        bottom += np.nan_to_num(v)
+    for xi, a in zip(x, agents, strict=True):
+        total = doc["agents"][a]["falls"]["expected_casualty_events_per_window"]
+        dash(ax1, xi, total)
+        if total is not None:
+            ax1.text(xi, total, f"{total:.1f}", ha="center", va="bottom", fontsize=8)
+    ax1.set_ylabel(f"expected casualty events per {window_label(doc)}")
+    ax1.set_title("Falls: Σ P_c per window", fontsize=9)
+    ax1.legend(fontsize=7, frameon=False)
+    w = 0.27
+    series = (("loss of control: per fall", COLOURS["loss_of_control"], "",
+               lambda a: doc["agents"][a]["falls"]["by_state"]["loss_of_control"]["p_casualty_mean"]),
+              ("out of energy: per fall", COLOURS["out_of_energy"], "",
+               lambda a: doc["agents"][a]["falls"]["by_state"]["out_of_energy"]["p_casualty_mean"]),
+              ("landed: if it had fallen there", "#ffffff", "//",
+               lambda a: doc["agents"][a]["landed"]["p_casualty_if_it_had_fallen_here"]["mean"]))
+    for k, (label, colour, hatch, get) in enumerate(series):
+        vals = [get(a) for a in agents]
+        xs = x + (k - 1) * w
+        ax2.bar(xs, [0.0 if t is None else t for t in vals], w, color=colour, hatch=hatch, edgecolor="#444444",
+                lw=0.5, label=label)
+        for xi, t in zip(xs, vals, strict=True):
+            dash(ax2, xi, t)
+    ax2.set_ylim(0, 1)
+    ax2.set_ylabel("mean P_c")
+    ax2.set_title("P_c (probability of ≥1 casualty)", fontsize=9)
+    ax2.legend(fontsize=7, frameon=False, loc="upper left")
+    for ax in (ax1, ax2):
+        ax.set_xticks(x)
+        ax.set_xticklabels(agents, fontsize=8)
+    title = f"{doc.get('task', '')}: ground risk, {doc.get('days', '?')} windows; {gr.get('description', '')}"
+    note = population_note(doc)
+    fig.suptitle(note if note else title, fontsize=9, color="#b00000" if note else "black")
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=120)
     plt.close(fig)
     return path

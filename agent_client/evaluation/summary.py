@@ -1,7 +1,13 @@
-"""Summaries of flight records: per-agent terminal-state fractions with bootstrapped ±2σ (SPEC §10).
+"""Summaries of flight records: per-agent terminal-state fractions with bootstrapped ±2σ (the results.json
+document, docs/ground_risk.md "What the results report" for its ground-risk fields).
 
 The unit of resampling is the traffic day when there are several (flights of one day are not
 independent: they share the hazard and the wind), the flight otherwise.
+
+Ground risk is reported only where it was modelled (T5, the ``ground_risk`` plugin): elsewhere every P_c
+field is ``None`` (null in JSON, a dash in tables), never 0. Where it was modelled, the headline figures are
+over the flights that came down (out of energy, loss of control); the P_c of flights that landed is kept
+apart, as the P_c *if it had fallen here* (at its last decision step before landing).
 """
 
 from __future__ import annotations
@@ -14,7 +20,9 @@ import numpy as np
 from sim_server.core.terminal import CODE, REACHED_VERTIPORT, TERMINAL_STATES
 
 SCHEMA = "aamcm.results/1"
-FALLS = (CODE["out_of_energy"], CODE["loss_of_control"])  # terminal states in which the aircraft comes down
+FALL_STATES = ("out_of_energy", "loss_of_control")  # terminal states in which the aircraft comes down
+FALLS = tuple(CODE[s] for s in FALL_STATES)
+DASH = "—"  # what a table shows for a figure that was not modelled
 
 
 def bootstrap_interval(values: np.ndarray, groups: np.ndarray, n_boot: int = 1000, seed: int = 0) -> dict[str, float]:
@@ -77,24 +85,107 @@ def records_to_columns(records: Sequence[dict[str, Any]]) -> dict[str, np.ndarra
     }
 
 
-def summarize_columns(cols: dict[str, np.ndarray], n_boot: int = 1000, seed: int = 0) -> dict[str, Any]:
-    """The SPEC §10 block of one agent from per-flight columns (see :data:`COLUMN_KEYS`; ``terminal`` holds
-    indices into TERMINAL_STATES, ``day`` the resampling group)."""
+def ground_risk_figures(term: np.ndarray, days: np.ndarray, pc: np.ndarray, flight_s: np.ndarray,
+                        modelled: bool) -> dict[str, Any]:
+    """The ground-risk fields of one agent's block: ``p_casualty`` (the headline, over falls), ``falls``
+    (how many came down, and their expected casualty events per 3-h window and per flight-hour, in all and
+    per fall state) and ``landed`` (the P_c of flights that reached a vertiport, if they had fallen there).
+    Every P_c figure is None when ground risk was not ``modelled``."""
+    n_windows = max(1, len(np.unique(days))) if len(days) else 1
+    flight_h = float(flight_s.sum()) / 3600.0
+
+    def figure(value: float) -> float | None:
+        return float(value) if modelled else None
+
+    def fall_block(sel: np.ndarray) -> dict[str, Any]:
+        n = int(sel.sum())
+        total = float(pc[sel].sum())
+        return {"count": n, "fraction": float(sel.mean()) if len(sel) else 0.0,
+                "p_casualty_mean": figure(pc[sel].mean()) if n else None,
+                "p_casualty_max": figure(pc[sel].max()) if n else None,
+                "expected_casualty_events_per_window": figure(total / n_windows),
+                "expected_casualty_events_per_flight_hour": figure(total / flight_h) if flight_h > 0 else None}
+
+    falls = np.isin(term, FALLS)
+    fall = fall_block(falls)
+    fall["by_state"] = {name: fall_block(term == CODE[name]) for name in FALL_STATES}
+    fall["windows"] = n_windows
+    fall["flight_hours"] = flight_h
+    landed = np.isin(term, REACHED_VERTIPORT)
+    n_landed = int(landed.sum())
+    return {
+        "p_casualty": {"mean": fall["p_casualty_mean"], "max": fall["p_casualty_max"]},
+        "falls": fall,
+        "landed": {"count": n_landed,
+                   "p_casualty_if_it_had_fallen_here": {
+                       "mean": figure(pc[landed].mean()) if n_landed else None,
+                       "max": figure(pc[landed].max()) if n_landed else None}},
+    }
+
+
+def ground_risk_modelled(task: str, info: dict[str, Any] | None = None) -> bool:
+    """Whether a run of ``task`` modelled ground risk: ``info`` (the document's ``ground_risk`` block, when the
+    writer knows it) says so; otherwise the curriculum does (the ``ground_risk`` plugin is on in T5 only)."""
+    if info is not None and "modelled" in info:
+        return bool(info["modelled"])
+    from sim_server.core.tasks import TASKS, task_config
+
+    t = str(task).upper()
+    return t in TASKS and "ground_risk" in task_config(t).plugins
+
+
+def ground_risk_block(task: str, config: dict[str, Any] | None = None,
+                      population: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The document's ``ground_risk`` block: ``modelled``, and where it was, which population (``population``:
+    ``synthetic_nyc``, ``scenario_file``, ``file`` or ``zero``; ``zero_population``; ``description``). ``config``
+    is a SimConfig as a dict (the plugins and the raster setting are read from it), ``population`` what
+    ``plugins.ground_risk.population_summary`` gave, when known."""
+    if config is not None and "plugins" in config:
+        modelled = "ground_risk" in config["plugins"]
+    else:
+        modelled = ground_risk_modelled(task)
+    if not modelled:
+        return {"modelled": False, "why": f"task {task} has no ground-risk plugin (T5 only): P_c is not computed"}
+    block: dict[str, Any] = {"modelled": True}
+    if population:
+        block.update(population)
+    else:
+        setting = ((config or {}).get("ground_risk") or {}).get("raster", "auto")
+        zero = setting == "zero"
+        block.update({"population": "zero" if zero else None, "source": setting, "zero_population": zero,
+                      "description": "ZERO population (asked for explicitly): nobody on the ground, every P_c "
+                                     "is 0" if zero else f"ground_risk.raster = {setting}"})
+    return block
+
+
+def window_label(doc: dict[str, Any]) -> str:
+    """``3-h window``: the episode window of the document (every window is one traffic day's)."""
+    window_h = doc.get("window_h") or ((doc.get("config") or {}).get("traffic") or {}).get("window_h") or 3.0
+    return f"{float(window_h):g}-h window"
+
+
+def population_note(doc: dict[str, Any]) -> str | None:
+    """One line for tables and logs when ground risk ran with the zero-population raster, else None."""
+    gr = doc.get("ground_risk") or {}
+    if gr.get("modelled") and gr.get("zero_population"):
+        return ("WARNING: ground risk ran with a ZERO-population raster (asked for explicitly): nobody on the "
+                "ground, every P_c is 0 by construction")
+    return None
+
+
+def summarize_columns(cols: dict[str, np.ndarray], n_boot: int = 1000, seed: int = 0,
+                      modelled: bool = True) -> dict[str, Any]:
+    """The results.json block of one agent from per-flight columns (see :data:`COLUMN_KEYS`; ``terminal`` holds
+    indices into TERMINAL_STATES, ``day`` the resampling group); ``modelled``: whether ground risk was, else
+    every P_c figure is None."""
     term = np.asarray(cols["terminal"], dtype=int)
     days = np.asarray(cols["day"])
     out: dict[str, Any] = {"flights": int(len(term)), "terminal": {}}
     for k, name in enumerate(TERMINAL_STATES):
         out["terminal"][name] = bootstrap_interval(term == k, days, n_boot, seed + k)
     out["reached_vertiport"] = bootstrap_interval(np.isin(term, REACHED_VERTIPORT), days, n_boot, seed + 99)
-    pc = np.asarray(cols["p_casualty"], dtype=float)
-    out["p_casualty"] = {"mean": float(pc.mean()) if len(pc) else 0.0, "max": float(pc.max()) if len(pc) else 0.0}
-
-    # the flights that fell (energy out or loss of control): their P_c is a risk to people on the ground
-    falls = np.isin(term, FALLS)
-    n_days = max(1, len(np.unique(days))) if len(days) else 1
-    out["falls"] = {"fraction": float(falls.mean()) if len(term) else 0.0,
-                    "p_casualty_mean": float(pc[falls].mean()) if falls.any() else 0.0,
-                    "expected_casualty_events_per_day": float(pc[falls].sum() / n_days)}
+    out.update(ground_risk_figures(term, days, np.asarray(cols["p_casualty"], dtype=float),
+                                   np.asarray(cols["time_in_flight_s"], dtype=float), modelled))
 
     def mean(key: str) -> float:
         a = np.asarray(cols[key], dtype=float)
@@ -106,9 +197,10 @@ def summarize_columns(cols: dict[str, np.ndarray], n_boot: int = 1000, seed: int
     return out
 
 
-def summarize_agent(records: Sequence[dict[str, Any]], n_boot: int = 1000, seed: int = 0) -> dict[str, Any]:
-    """The SPEC §10 block of one agent from its flight records (each with ``day`` and ``terminal``)."""
-    return summarize_columns(records_to_columns(records), n_boot, seed)
+def summarize_agent(records: Sequence[dict[str, Any]], n_boot: int = 1000, seed: int = 0,
+                    modelled: bool = True) -> dict[str, Any]:
+    """The results.json block of one agent from its flight records (each with ``day`` and ``terminal``)."""
+    return summarize_columns(records_to_columns(records), n_boot, seed, modelled)
 
 
 def results_document(
@@ -122,21 +214,32 @@ def results_document(
     n_boot: int = 1000,
     extra: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """The SPEC §10 document. ``per_agent`` values are flight records (dicts) or per-flight columns
-    (a dict of arrays, see :func:`summarize_columns`)."""
+    """The results.json document. ``per_agent`` values are flight records (dicts) or per-flight columns
+    (a dict of arrays, see :func:`summarize_columns`). Ground risk: ``extra["ground_risk"]`` (see
+    :func:`ground_risk_block`) when the writer knows it; else it is read from ``extra["config"]`` or, failing
+    that, from the task."""
+    extra = dict(extra or {})
+    gr = extra.pop("ground_risk", None) or ground_risk_block(task, extra.get("config"))
+    modelled = ground_risk_modelled(task, gr)
     doc = {
         "schema": SCHEMA,
         "task": task,
         "days": days,
         "energy_kwh": [float(energy_kwh[0]), float(energy_kwh[1])],
         "seed": seed,
-        "agents": {a: (summarize_columns(r, n_boot) if isinstance(r, dict) else summarize_agent(r, n_boot))
+        "agents": {a: (summarize_columns(r, n_boot, modelled=modelled) if isinstance(r, dict)
+                       else summarize_agent(r, n_boot, modelled=modelled))
                    for a, r in per_agent.items()},
         "wall_time_s": round(float(wall_time_s), 3),
+        "ground_risk": gr,
     }
-    if extra:
-        doc.update(extra)
+    doc.update(extra)
     return doc
+
+
+def fmt(value: float | None, spec: str) -> str:
+    """``value`` formatted with ``spec``, or the dash when it is None (not modelled)."""
+    return DASH if value is None else format(value, spec)
 
 
 def terminal_table(doc: dict[str, Any]) -> str:
@@ -155,5 +258,12 @@ def terminal_table(doc: dict[str, Any]) -> str:
     lines.append("| flights | " + " | ".join(str(doc["agents"][a]["flights"]) for a in agents) + " |")
     lines.append("| actions / flight | " + " | ".join(f"{doc['agents'][a]['actions_per_flight']:.2f}"
                                                       for a in agents) + " |")
-    lines.append("| mean P_c | " + " | ".join(f"{doc['agents'][a]['p_casualty']['mean']:.4f}" for a in agents) + " |")
+    lines.append("| P_c per fall, mean | " + " | ".join(fmt(doc["agents"][a]["p_casualty"]["mean"], ".4f")
+                                                       for a in agents) + " |")
+    lines.append(f"| expected casualty events / {window_label(doc)} (falls) | " + " | ".join(
+        fmt((doc["agents"][a].get("falls") or {}).get("expected_casualty_events_per_window"), ".2f")
+        for a in agents) + " |")
+    note = population_note(doc)
+    if note:
+        lines.append(note)
     return "\n".join(lines)

@@ -25,6 +25,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--day", type=int, default=0)
     p.add_argument("--scenario", default="nyc")
+    p.add_argument("--zero-population", action="store_true",
+                   help="T5: fly ground risk over a zero-population raster (nobody on the ground), for a scenario "
+                        "that no population covers; every output says so")
     p.add_argument("--out", default="out/demo", help="output folder")
     p.add_argument("--inprocess", action="store_true", help="run the core in this process (no zenoh)")
     p.add_argument("--timeout", type=float, default=1800.0, help="give up after this many seconds (zenoh path)")
@@ -36,9 +39,22 @@ def run(args: argparse.Namespace) -> int:
     kind, _ = parse_kind(args.agent)
     if kind not in available():
         raise ValueError(f"unknown agent kind {kind!r}; available: {', '.join(sorted(available()))}")
+    _check_population(args)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     return _inprocess(args, kind, out) if args.inprocess else _over_zenoh(args, out)
+
+
+def _check_population(args: argparse.Namespace) -> dict:
+    """The results' ``ground_risk`` block; refuses here, in one line, a T5 scenario that no population covers
+    (unless --zero-population)."""
+    from agent_client.evaluation.summary import ground_risk_block
+    from plugins.ground_risk import population_summary
+    from sim_server.core.scenario import load_scenario
+    from sim_server.episode import build_config
+
+    cfg = build_config(args.task, scenario=args.scenario, zero_population=args.zero_population)
+    return ground_risk_block(args.task, cfg.to_dict(), population_summary(cfg, load_scenario(args.scenario)))
 
 
 def _over_zenoh(args: argparse.Namespace, out: Path) -> int:
@@ -60,6 +76,7 @@ def _over_zenoh(args: argparse.Namespace, out: Path) -> int:
         sim = start_sim(sim_id, port, "--connect", endpoint(rec_port), "--wait-hosts", "1", "--exit-at-end",
                         "--task", args.task, "--seed", str(args.seed), "--day", str(args.day),
                         "--scenario", args.scenario, "--results", str(results), "--flights", str(flights),
+                        *(["--zero-population"] if args.zero_population else []),
                         stdout=sim_log, stderr=subprocess.STDOUT)
         agent = start_agent(sim_id, port, args.agent, host_id="demo-agent", stdout=agent_log, stderr=subprocess.STDOUT)
         print(f"aamcm demo: sim server (pid {sim.pid}) on tcp/127.0.0.1:{port}, agent host {args.agent} "
@@ -102,7 +119,7 @@ def _inprocess(args: argparse.Namespace, kind: str, out: Path) -> int:
     from sim_server.episode import build_config
 
     scenario = load_scenario(args.scenario)
-    cfg = build_config(args.task, scenario=args.scenario)
+    cfg = build_config(args.task, scenario=args.scenario, zero_population=args.zero_population)
     t0 = time.perf_counter()
     sim = Simulation(cfg, scenario, [EpisodeSpec(args.seed, args.day)])
     agent = make_agent(args.agent, AgentContext(scenario, args.task))
@@ -112,7 +129,8 @@ def _inprocess(args: argparse.Namespace, kind: str, out: Path) -> int:
         r["day"] = args.day
     wall = time.perf_counter() - t0
     doc = results_document({kind: records}, task=args.task, days=1, energy_kwh=cfg.energy.initial_kwh,
-                           seed=args.seed, wall_time_s=wall, extra={"mode": "inprocess", "scenario": args.scenario})
+                           seed=args.seed, wall_time_s=wall, extra={"mode": "inprocess", "scenario": args.scenario,
+                                                                    "ground_risk": _check_population(args)})
     (out / "results.json").write_text(json.dumps(doc, indent=1))
     (out / "flights.json").write_text(json.dumps(records))
     print(terminal_table(doc))

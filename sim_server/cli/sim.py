@@ -31,6 +31,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--window-h", type=positive_float, default=None, metavar="H",
                    help="episode window [h] (default 3; shorter for tests)")
     p.add_argument("--fleet", type=int, default=None, metavar="N", help="fleet size (default 100)")
+    p.add_argument("--zero-population", action="store_true",
+                   help="T5: fly ground risk over a zero-population raster (nobody on the ground), for a scenario "
+                        "that no population covers; results and logs say so")
     p.add_argument("--lockstep-timeout", type=positive_float, default=2.0, metavar="S",
                    help="lockstep: longest wait for a controlled aircraft's action [s] (default 2)")
     p.add_argument("--fallback", default="no_action", metavar="NAME",
@@ -67,7 +70,8 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed, day=args.day, energy=args.energy, scenario=args.scenario, placement=args.placement,
         window_h=args.window_h, fleet=args.fleet, lockstep_timeout=args.lockstep_timeout, fallback=args.fallback,
         exit_at_end=args.exit_at_end, results=args.results, flights=args.flights, start_paused=args.start_paused,
-        wait_hosts=args.wait_hosts, per_aircraft=args.per_aircraft, record=args.record)
+        wait_hosts=args.wait_hosts, per_aircraft=args.per_aircraft, record=args.record,
+        zero_population=args.zero_population)
     server = SimServer(opts)
     try:
         return server.run()

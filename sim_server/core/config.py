@@ -93,8 +93,11 @@ class BatteryConfig:
 class GroundRiskConfig:
     """Ground risk from population (the ground_risk plugin)."""
 
-    raster: str = "synthetic_nyc"
-    """``synthetic_nyc`` or a path to a user raster (.npz or GeoTIFF)."""
+    raster: str = "auto"
+    """Which population: ``auto`` (the scenario folder's population.tif/.tiff/.npz, else the synthetic NYC
+    raster), ``synthetic_nyc``, a path to a user raster (.npz or GeoTIFF), or ``zero`` (nobody on the ground,
+    only when asked for: ``--zero-population``). A population that leaves a vertiport uncovered is refused
+    (docs/ground_risk.md)."""
     casualty_area_m2: float = 57.76
     """Area on the ground in which a falling vehicle causes a casualty [m²]: the RCC 321 area of a 7 m × 7 m
     vehicle and a standing person, as ``plugins.ballistic.BallisticConfig`` derives it (docs/ground_risk.md)."""

@@ -4,8 +4,10 @@ Writes under the output folder:
 
 - ``results.json`` — the SPEC §10 document (``aamcm.results/1``): per agent (kind, or host with
   ``by="host"``) the fraction of flights in each terminal state (mean and ±2σ, bootstrapped over
-  episodes when there are several, over flights otherwise), reached-a-vertiport, P_c (mean, max),
-  contingency actions and time in flight per flight, reward per flight; plus the recording's episodes,
+  episodes when there are several, over flights otherwise), reached-a-vertiport, the ground-risk
+  figures where ground risk was modelled (P_c per fall, expected casualty events per window and per
+  flight-hour; null where it was not: docs/ground_risk.md), contingency actions and time in flight per
+  flight, reward per flight; plus the recording's episodes,
   hosts, agent switches, fallbacks and event counts;
 - ``results.md`` — the same as Markdown tables;
 - ``track_map.png`` — every recorded track coloured by its terminal state, the vertiports and the
@@ -57,7 +59,7 @@ def flight_groups(eps: list[Episode], by: str = "kind") -> tuple[dict[str, list[
 def build_report(rec: Recording, out: str | Path, *, by: str = "kind", n_boot: int = 1000,
                  figures: bool = True) -> dict[str, Any]:
     """Write results.json, results.md and the figures of ``rec`` under ``out``; return the document."""
-    from agent_client.evaluation.summary import results_document
+    from agent_client.evaluation.summary import ground_risk_block, results_document
 
     if by not in ("kind", "host"):
         raise ValueError(f"--by must be kind or host, not {by!r}")
@@ -71,10 +73,12 @@ def build_report(rec: Recording, out: str | Path, *, by: str = "kind", n_boot: i
     walls = [m.publish_time_ns for m in rec.messages]
     wall = (max(walls) - min(walls)) / 1e9 if walls else 0.0
     n_eps = sum(1 for e in eps if e.index >= 0) or len(eps)
+    task = str(reset.get("task", "?"))
+    extra = _extra(rec, eps, groups, airborne, by)
+    extra["ground_risk"] = ground_risk_block(task, reset.get("config"))  # P_c only where it was modelled
     doc = results_document(
-        groups, task=str(reset.get("task", "?")), days=n_eps, energy_kwh=(float(energy[0]), float(energy[1])),
-        seed=int(reset.get("seed", 0) or 0), wall_time_s=wall, n_boot=n_boot,
-        extra=_extra(rec, eps, groups, airborne, by))
+        groups, task=task, days=n_eps, energy_kwh=(float(energy[0]), float(energy[1])),
+        seed=int(reset.get("seed", 0) or 0), wall_time_s=wall, n_boot=n_boot, extra=extra)
     for a, recs in groups.items():  # reward: NaN where a terminal event carried none
         vals = [r["reward"] for r in recs if not math.isnan(r["reward"])]
         doc["agents"][a]["reward_per_flight"] = (sum(vals) / len(vals)) if vals else None
@@ -136,6 +140,7 @@ def _extra(rec: Recording, eps: list[Episode], groups: dict, airborne: int, by: 
 
 
 def markdown(doc: dict[str, Any], figures: list[str]) -> str:
+    from agent_client.evaluation.report import ground_risk_rows, ground_risk_sentence
     from agent_client.evaluation.summary import terminal_table
 
     ex = doc
@@ -160,9 +165,8 @@ def markdown(doc: dict[str, Any], figures: list[str]) -> str:
                          else f"{d['reward_per_flight']:.4f}"))
         lines.append(row("time in flight / flight [s]", lambda d: f"{d['time_in_flight_s']:.0f}"))
         lines.append(row("contingency actions / flight", lambda d: f"{d['actions_per_flight']:.2f}"))
-        lines.append(row("P_c at terminal state: mean", lambda d: f"{d['p_casualty']['mean']:.3g}"))
-        lines.append(row("P_c at terminal state: max", lambda d: f"{d['p_casualty']['max']:.3g}"))
-        lines.append("")
+        lines += ground_risk_rows(doc)
+        lines += ["", ground_risk_sentence(doc), ""]
     else:
         lines += ["No flight ended while recording.", ""]
     eps = ex.get("episodes", [])

@@ -90,6 +90,14 @@ def test_eval_is_reproducible_and_writes_its_files(tmp_path: Path) -> None:
     for png in ("terminal_states.png", "tracks_day0.png"):
         data = (out / png).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
+    # T3 models no ground risk: no P_c anywhere, null in results.json, a dash in the tables, no P_c figure
+    assert on_disk["ground_risk"]["modelled"] is False
+    for block in on_disk["agents"].values():
+        assert block["p_casualty"] == {"mean": None, "max": None}
+        assert block["falls"]["expected_casualty_events_per_window"] is None
+        assert block["falls"]["count"] > 0  # flights still fell: only their P_c is not modelled
+    assert "| P_c per fall, mean / max | — / — | — / — |" in md and "not modelled in T3" in md
+    assert not (out / "ground_risk.png").exists()
 
 
 def test_nominal_fast_path_matches_run_local() -> None:
