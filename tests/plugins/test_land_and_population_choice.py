@@ -53,12 +53,16 @@ CITY = [("ORD", 41.9786, -87.9048), ("MDW", 41.7868, -87.7522), ("LOOP", 41.8837
 
 
 def write_city(folder: Path) -> Path:
+    """A scenario folder of :data:`CITY`: each vertiport joined to a node 500 m off, the nodes joined in a ring
+    through a mid-point node between each pair of neighbours (far from any vertiport: room for a hazard)."""
     folder.mkdir(parents=True, exist_ok=True)
     (folder / "vertiports.csv").write_text(
         "id,name,lat,lon,catchment,node\n" + "".join(f"{v},{v},{a},{o},100000,N{v}\n" for v, a, o in CITY))
-    (folder / "nodes.csv").write_text(
-        "id,lat,lon\n" + "".join(f"N{v},{a + 0.004},{o + 0.004}\n" for v, a, o in CITY))
-    ids = [f"N{v}" for v, _, _ in CITY]
+    ring = []
+    for (v, a, o), (_, a2, o2) in zip(CITY, CITY[1:] + CITY[:1], strict=True):
+        ring += [(f"N{v}", a + 0.004, o + 0.004), (f"M{v}", (a + a2) / 2, (o + o2) / 2)]
+    (folder / "nodes.csv").write_text("id,lat,lon\n" + "".join(f"{n},{a},{o}\n" for n, a, o in ring))
+    ids = [n for n, _, _ in ring]
     (folder / "edges.csv").write_text(
         "source,target\n" + "".join(f"{a},{b}\n" for a, b in zip(ids, ids[1:] + ids[:1], strict=True)))
     return folder
