@@ -233,7 +233,7 @@ def test_flight_records_carry_the_metrics() -> None:
     assert rec["aircraft"] == "AC000" and rec["flight"] == "AC000.0"
     assert rec["actions"] == 2  # the turn and the use_route back
     assert rec["time_in_flight_s"] == rec["t_end_s"] - rec["t_spawn_s"]
-    assert 0.0 < rec["p_casualty"] <= 1.0
+    assert 0.0 <= rec["p_casualty"] <= 1.0  # the P_c it would have had falling where it landed (a pier: 0)
     assert rec["reward"] == pytest.approx(sum(r.reward[0] for r in res), rel=1e-12)
     cols = sim.log.columns()
     assert set(cols) == set(COLUMNS)

@@ -41,7 +41,8 @@ def test_report_writes_results_and_figures(rec_path, tmp_path, capsys):
             fr["destination"]["mean"] + fr["alternate_vertiport"]["mean"] + fr["departure_vertiport"]["mean"])
         assert isinstance(a["reward_per_flight"], float)
         assert a["time_in_flight_s"] > 0 and a["actions_per_flight"] >= 0
-        assert 0 <= a["p_casualty"]["mean"] <= a["p_casualty"]["max"] <= 1
+        assert a["p_casualty"] == {"mean": None, "max": None}  # T3: ground risk not modelled, so no P_c
+    assert doc["ground_risk"]["modelled"] is False
     assert doc["agent_switches"][0]["to"] == SWAPS[40] and doc["agent_switches"][0]["step"] == 40
     assert sum(doc["fallbacks"].values()) == 3 and doc["recording"]["complete"]
     md = (out / "results.md").read_text()
