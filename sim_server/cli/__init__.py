@@ -24,6 +24,7 @@ SUBCOMMANDS = {
     "verify": "sim_server.cli.verify",
     "export": "sim_server.cli.export",
     "report": "sim_server.cli.report",
+    "view": "sim_server.cli.view",
     "eval": "agent_client.cli.eval",
     "train": "agent_client.cli.train",
 }
