@@ -28,6 +28,7 @@ from ._common import (
 )
 from .backend import Backend, Frame, LocalBackend
 from .errors import EnvError
+from .render import RENDER_FPS, RENDER_MODES, TrafficView, check_render_mode
 
 _DOC = """Multi-aircraft contingency management (PettingZoo ``ParallelEnv``): every flight is an agent.
 
@@ -93,6 +94,8 @@ _DOC = """Multi-aircraft contingency management (PettingZoo ``ParallelEnv``): ev
     * ``normalise``: normalised (default) or raw observations.
     * ``days``: number of traffic days ``reset`` draws from (None: any day).
     * ``sim_seed``: the run seed of every episode (with the day it fixes the traffic).
+    * ``render_mode``: ``"rgb_array"`` (``render()`` returns the traffic map as an (H, W, 3) uint8 array) or
+      ``"human"`` (a matplotlib window; needs a display); see docs/view.md.
 
     ## Version History
 
@@ -103,7 +106,8 @@ _DOC = """Multi-aircraft contingency management (PettingZoo ``ParallelEnv``): ev
 class CMParallelEnv(ParallelEnv):
     __doc__ = fill_doc(_DOC)
 
-    metadata = {"name": "aamcm_cm_v0", "render_modes": [], "is_parallelizable": True}
+    metadata = {"name": "aamcm_cm_v0", "render_modes": RENDER_MODES, "render_fps": RENDER_FPS,
+                "is_parallelizable": True}
 
     def __init__(
         self,
@@ -121,11 +125,11 @@ class CMParallelEnv(ParallelEnv):
         sim_id: str | None = None,
         backend_options: Mapping[str, Any] | None = None,
     ) -> None:
-        if render_mode is not None:
-            raise EnvError(f"render_mode {render_mode!r} is not supported (no render modes)")
-        self.render_mode = None
+        self.render_mode = check_render_mode(render_mode)
         self._backend = make_backend(backend, task, config, overrides, scenario, connect=connect, sim_id=sim_id,
                                      backend_options=backend_options)
+        self.view = TrafficView(self._backend, self.render_mode) if self.render_mode else None
+        """The picture of ``render()`` (``agent_client.envs.render``); ``env.view.color_by = "energy"`` etc."""
         self.normalise = bool(normalise)
         self.days = check_days(days)
         self.sim_seed = int(sim_seed)
@@ -172,11 +176,15 @@ class CMParallelEnv(ParallelEnv):
         if seed is not None:
             self._np_random, _ = seeding.np_random(seed)
         self.day = pick_day(self.np_random, self.days, options)
+        if self.view is not None:
+            self.view.reset(self.sim_seed, self.day)
         frame = skip_idle(self._backend, self._backend.reset(self.sim_seed, self.day))
         self.possible_agents = self._backend.flight_ids(0)
         self._left = set()
         self._set_live(frame)
         obs = dict(zip(self.agents, self._norm(frame.live.obs), strict=True))
+        if self.render_mode == "human":
+            self.render()
         return obs, {a: {} for a in self.agents}
 
     def step(self, actions: Mapping[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
@@ -204,12 +212,20 @@ class CMParallelEnv(ParallelEnv):
             infos.update({a: {} for a in ids})
         self._left.update(prev[i] for i in np.flatnonzero(out.terminal >= 0))
         self._set_live(frame)
+        if self.render_mode == "human":
+            self.render()
         return obs, rewards, terminations, truncations, infos
 
-    def render(self) -> None:
-        return None
+    def render(self) -> np.ndarray | None:
+        """``rgb_array``: the traffic map as an (H, W, 3) uint8 picture; ``human``: the same in a window
+        (docs/view.md)."""
+        if self.view is None:
+            return None
+        return self.view.render()
 
     def close(self) -> None:
+        if self.view is not None:
+            self.view.close()
         self._backend.close()
 
     # ------------------------------------------------------------------ helpers
@@ -218,6 +234,8 @@ class CMParallelEnv(ParallelEnv):
 
     def _set_live(self, frame: Frame) -> None:
         self._frame = frame
+        if self.view is not None:
+            self.view.observe(frame)
         self.agents = list(frame.live.flights)
         self._index = None
 

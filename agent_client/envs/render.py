@@ -116,6 +116,7 @@ class TrafficView:
         self._prev: tuple[list[str], np.ndarray] | None = None  # last frame's flights and xy (its rows)
         self._now: dict[str, Any] | None = None
         self._window = None
+        self._palette: dict[str, tuple[float, float, float]] = {}
 
     # ------------------------------------------------------------------------------------------ inputs
     def reset(self, seed: int, days: int | Sequence[int]) -> None:
@@ -128,6 +129,7 @@ class TrafficView:
         self._ends.clear()
         self._prev = None
         self._now = None
+        self._palette.clear()
 
     def observe(self, frame: Any, owners: Sequence[str] | None = None) -> None:
         """Take the env's new frame (an ``agent_client.envs.backend.Frame``); ``owners``: a label per live row
@@ -288,7 +290,7 @@ class TrafficView:
             rgb = pc_rgb(now["pc"])
         else:
             owners = now["owners"] or ["env"] * n
-            pal: dict[str, tuple[float, float, float]] = {}
+            pal = self._palette  # kept for the episode: a host keeps its colour
             for o in owners:
                 if o not in pal:
                     pal[o] = _rgb(HOST_COLOURS[len(pal) % len(HOST_COLOURS)]) if o else _rgb(UNOWNED_COLOUR)

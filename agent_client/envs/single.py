@@ -28,6 +28,7 @@ from ._common import (
 from .backend import Backend, Frame
 from .errors import EnvError
 from .parallel import make_backend, skip_idle
+from .render import RENDER_FPS, RENDER_MODES, TrafficView, check_render_mode
 
 _DOC = """Single-aircraft contingency management (Gymnasium ``Env``): one ownship flight is learned.
 
@@ -88,6 +89,8 @@ _DOC = """Single-aircraft contingency management (Gymnasium ``Env``): one ownshi
     * ``normalise``: normalised (default) or raw observations.
     * ``days``: number of traffic days ``reset`` draws from (None: any day).
     * ``sim_seed``: the run seed of every episode (with the day it fixes the traffic).
+    * ``render_mode``: ``"rgb_array"`` (``render()`` returns the traffic map as an (H, W, 3) uint8 array) or
+      ``"human"`` (a matplotlib window; needs a display); see docs/view.md.
 
     ## Version History
 
@@ -98,7 +101,7 @@ _DOC = """Single-aircraft contingency management (Gymnasium ``Env``): one ownshi
 class CMEnv(gym.Env[np.ndarray, np.int64]):
     __doc__ = fill_doc(_DOC)
 
-    metadata = {"render_modes": []}
+    metadata = {"render_modes": RENDER_MODES, "render_fps": RENDER_FPS}
 
     def __init__(
         self,
@@ -117,11 +120,11 @@ class CMEnv(gym.Env[np.ndarray, np.int64]):
         sim_id: str | None = None,
         backend_options: Mapping[str, Any] | None = None,
     ) -> None:
-        if render_mode is not None:
-            raise EnvError(f"render_mode {render_mode!r} is not supported (no render modes)")
-        self.render_mode = None
+        self.render_mode = check_render_mode(render_mode)
         self._backend = make_backend(backend, task, config, overrides, scenario, connect=connect, sim_id=sim_id,
                                      backend_options=backend_options)
+        self.view = TrafficView(self._backend, self.render_mode) if self.render_mode else None
+        """The picture of ``render()`` (``agent_client.envs.render``); ``env.view.color_by = "energy"`` etc."""
         cfg = self._backend.config
         self.background = make_agent(background, AgentContext(self._backend.scenario, task=cfg.task))
         self.normalise = bool(normalise)
@@ -145,6 +148,8 @@ class CMEnv(gym.Env[np.ndarray, np.int64]):
         super().reset(seed=seed)
         self.day = pick_day(self.np_random, self.days, options)
         self.background.reset()
+        if self.view is not None:
+            self.view.reset(self.sim_seed, self.day)
         frame = self._backend.reset(self.sim_seed, self.day)
         frame = skip_idle(self._backend, frame)
         if not frame.live.flights:
@@ -154,6 +159,8 @@ class CMEnv(gym.Env[np.ndarray, np.int64]):
         self._set_frame(frame)
         self._over = False
         obs = self._norm(frame.live.obs[0])
+        if self.render_mode == "human":
+            self.render()
         return obs, {"flight": self.ownship, "day": self.day, "t": frame.t}
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
@@ -178,21 +185,35 @@ class CMEnv(gym.Env[np.ndarray, np.int64]):
         if code >= 0:
             self._over = True
             self._frame = nxt
+            self._observed(nxt)
         else:
             self._row = nxt.live.flights.index(self.ownship)
             self._set_frame(nxt)
+        if self.render_mode == "human":
+            self.render()
         return obs, reward, terminated, truncated, info
 
-    def render(self) -> None:
-        return None
+    def render(self) -> np.ndarray | None:
+        """``rgb_array``: the traffic around the ownship as an (H, W, 3) uint8 picture (the ownship in the first
+        host colour, the background traffic in the second); ``human``: the same in a window. See docs/view.md."""
+        if self.view is None:
+            return None
+        return self.view.render()
 
     def close(self) -> None:
+        if self.view is not None:
+            self.view.close()
         self._backend.close()
 
     # ------------------------------------------------------------------ background traffic
+    def _observed(self, frame: Frame) -> None:
+        if self.view is not None:
+            self.view.observe(frame, ["ownship" if f == self.ownship else "background" for f in frame.live.flights])
+
     def _set_frame(self, frame: Frame) -> None:
         """Take a new frame: tell the background agent about its newly departed flights."""
         self._frame = frame
+        self._observed(frame)
         new = np.flatnonzero(frame.new)
         if len(new):
             ids = [frame.live.ids[j] for j in new if frame.live.flights[j] != self.ownship]

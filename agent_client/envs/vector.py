@@ -25,6 +25,7 @@ from ._common import (
 from .backend import Backend, Frame, Outcome, empty_outcome
 from .errors import EnvError
 from .parallel import make_backend, skip_idle
+from .render import RENDER_FPS, RENDER_MODES, TrafficView, check_render_mode
 
 
 @dataclass
@@ -76,13 +77,14 @@ class CMVectorEnv:
     alone (``CMParallelEnv`` with the same day and seed). All episodes share one clock and window, so
     they end at the same step; then call :meth:`reset` (no auto-reset).
 
-    Arguments are those of :class:`~agent_client.envs.parallel.CMParallelEnv`, plus ``num_episodes``
+    Arguments are those of :class:`~agent_client.envs.parallel.CMParallelEnv` (``render_mode`` included: the
+    picture shows episode ``view.episode``, default 0), plus ``num_episodes``
     (``backend="remote"``: a sim runs one episode, so ``num_episodes=1``).
     ``reset(seed)`` draws the ``num_episodes`` traffic days from the env's RNG (among ``days`` days when
     given) or takes ``options={"days": [d0, d1, ...]}``.
     """
 
-    metadata = {"render_modes": []}
+    metadata = {"render_modes": RENDER_MODES, "render_fps": RENDER_FPS}
 
     def __init__(
         self,
@@ -99,7 +101,9 @@ class CMVectorEnv:
         connect: str | Sequence[str] | None = None,
         sim_id: str | None = None,
         backend_options: Mapping[str, Any] | None = None,
+        render_mode: str | None = None,
     ) -> None:
+        self.render_mode = check_render_mode(render_mode)
         if isinstance(num_episodes, bool) or not isinstance(num_episodes, int | np.integer) or num_episodes < 1:
             raise EnvError(f"num_episodes must be an integer >= 1, got {num_episodes!r}")
         self.num_episodes = int(num_episodes)
@@ -108,6 +112,8 @@ class CMVectorEnv:
                            f"{self.num_episodes} (run several sims and envs, or use the local backend)")
         self._backend = make_backend(backend, task, config, overrides, scenario, connect=connect, sim_id=sim_id,
                                      backend_options=backend_options)
+        self.view = TrafficView(self._backend, self.render_mode) if self.render_mode else None
+        """The picture of ``render()`` (episode ``view.episode``, default 0; ``view.color_by`` = "energy" ...)."""
         cap = getattr(self._backend, "max_episodes", None)
         if cap is not None and self.num_episodes > cap:
             raise EnvError(f"backend {type(self._backend).__name__} runs at most {cap} episode(s) at a time, "
@@ -151,8 +157,10 @@ class CMVectorEnv:
             hi = self.days if self.days is not None else 2**31 - 1
             days = [int(d) for d in self.np_random.integers(hi, size=self.num_episodes)]
         self.episode_days = days
+        if self.view is not None:
+            self.view.reset(self.sim_seed, days)
         frame = skip_idle(self._backend, self._backend.reset(self.sim_seed, days))
-        self._frame = frame
+        self._set_frame(frame)
         return self._result(frame, empty_outcome())
 
     def step(self, actions: np.ndarray | Sequence[int] | None) -> VectorStep:
@@ -165,11 +173,27 @@ class CMVectorEnv:
         frame = self._backend.step(a)
         out = frame.outcome
         frame = skip_idle(self._backend, frame)
-        self._frame = frame
+        self._set_frame(frame)
         return self._result(frame, out)
 
+    def render(self) -> np.ndarray | None:
+        """``rgb_array``: the traffic map of episode ``view.episode`` (default 0) as an (H, W, 3) uint8 picture;
+        ``human``: the same in a window (docs/view.md). None without a render mode."""
+        if self.view is None:
+            return None
+        return self.view.render()
+
     def close(self) -> None:
+        if self.view is not None:
+            self.view.close()
         self._backend.close()
+
+    def _set_frame(self, frame: Frame) -> None:
+        self._frame = frame
+        if self.view is not None:
+            self.view.observe(frame)
+            if self.render_mode == "human":
+                self.view.render()
 
     def _norm(self, raw: np.ndarray) -> np.ndarray:
         return fast_normalise(raw) if self.normalise else raw.copy()

@@ -112,4 +112,4 @@ def test_bad_arguments() -> None:
     with pytest.raises(EnvError, match="days"):
         CMEnv("T3", days=0)
     with pytest.raises(EnvError, match="render_mode"):
-        CMEnv("T3", render_mode="human")
+        CMEnv("T3", render_mode="ascii")
