@@ -176,8 +176,9 @@ class RecordingPlayer:
 
     def aircraft(self, acid: str) -> dict[str, Any] | None:
         with self._lock:
-            mi = self.frames[self.index]
-            k = bisect.bisect_right(self.applied, mi)
+            # the actions applied at this frame's step follow the frame in the file: up to the next frame
+            mi = self.frames[self.index + 1] if self.index + 1 < self.count else len(self.rec.messages)
+            k = bisect.bisect_left(self.applied, mi)
             batches = []
             for i in self.applied[max(0, k - 12):k]:
                 try:

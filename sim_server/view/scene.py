@@ -337,5 +337,6 @@ class SceneBuilder:
 
     def scene(self, t: float = 0.0) -> Scene:
         s = scene_from_sim(self.sim, 0, t=self.t_ref, with_population=False, seed=self.seed, day=self.day)
+        s.t_ref = self.t_ref  # the scene's simulation is not stepped: its hazards hold at the last command
         s.population = self.population(t)
         return s

@@ -6,7 +6,8 @@
 "use strict";
 (function () {
   const M_PER_DEG = 111320.0;
-  const TRAIL = 16;            // points kept per aircraft (one per display update)
+  const TRAIL = 16;            // points kept per aircraft (one per display update) ...
+  const TRAIL_S = 300;         // ... of the last 5 minutes of sim time at most (a fast sim leaves fewer)
   const END_KEEP_S = 900;      // ended flights stay on the map this long [sim s]
   const END_MAX = 3000;
   const HAZARD_END = { loss_of_control: 1, no_fly: 1, out_of_energy: 1 };
@@ -156,13 +157,14 @@
       const id = f.acid[i];
       seen.add(id);
       let tr = S.trails.get(id);
-      if (!tr) { tr = { xs: new Float64Array(TRAIL), ys: new Float64Array(TRAIL), n: 0, head: 0 }; S.trails.set(id, tr); }
+      if (!tr) { tr = { xs: new Float64Array(TRAIL), ys: new Float64Array(TRAIL), ts: new Float64Array(TRAIL), n: 0, head: 0 }; S.trails.set(id, tr); }
       const last = (tr.head + TRAIL - 1) % TRAIL;
       if (tr.n === 0 || tr.xs[last] !== x || tr.ys[last] !== y) {
-        tr.xs[tr.head] = x; tr.ys[tr.head] = y;
+        tr.xs[tr.head] = x; tr.ys[tr.head] = y; tr.ts[tr.head] = f.t;
         tr.head = (tr.head + 1) % TRAIL;
         if (tr.n < TRAIL) tr.n++;
       }
+      while (tr.n > 1 && f.t - tr.ts[(tr.head - tr.n + TRAIL) % TRAIL] > TRAIL_S) tr.n--;
     }
     for (const id of S.trails.keys()) if (!seen.has(id)) S.trails.delete(id);
     S.frame = f;
@@ -341,8 +343,14 @@
       if (S.selected) {
         const i = f.acid.indexOf(S.selected);
         if (i >= 0) {
+          const px = hw + (xs[i] - cx) * k, py = hh - (ys[i] - cy) * k;
+          if (S.route && S.route.acid === S.selected) {   // its remaining route, dashed
+            ctx.strokeStyle = "#000"; ctx.lineWidth = 1.2; ctx.setLineDash([4, 4]); ctx.beginPath(); ctx.moveTo(px, py);
+            for (const [la, lo] of S.route.points) { const [x, y] = toWorld(la, lo); ctx.lineTo(sx(x), sy(y)); }
+            ctx.stroke(); ctx.setLineDash([]);
+          }
           ctx.strokeStyle = "#000"; ctx.lineWidth = 2; ctx.beginPath();
-          circle(ctx, hw + (xs[i] - cx) * k, hh - (ys[i] - cy) * k, 11); ctx.stroke();
+          circle(ctx, px, py, 11); ctx.stroke();
         }
       }
     }
@@ -466,6 +474,8 @@
       detailsBusy = false;
       if (!j.ok) { $("details").innerHTML = `<span class=muted>${esc(S.selected)}: ${esc(j.error)}</span>`; return; }
       const a = j.aircraft;
+      S.route = a.route ? { acid: a.acid, points: a.route } : null;
+      requestDraw();
       const f = (v, d) => (v == null ? "-" : Number(v).toFixed(d));
       const rows = [
         ["aircraft", `<b>${esc(a.acid)}</b> flight ${esc(a.flight)} (${esc(a.type)})`],
