@@ -7,8 +7,9 @@ when it changed:
 
 - ``scene``: :meth:`sim_server.view.scene.Scene.as_dict` (a new episode, a hazard stack command, another
   quarter hour of population);
-- ``frame``: the latest frame, columnar: ``step``, ``t``, ``episode``, ``acid``, ``lat``, ``lon``, ``hdg`` [deg],
-  ``e`` (energy [kWh]), ``pc`` (P_c), ``own`` (index into ``owners``, -1 for none), ``owners`` (host ids);
+- ``frame``: the latest frame, columnar (:func:`frame_update`): ``step``, ``t``, ``episode``, ``acid``,
+  ``lat5``, ``lon5``, ``hdg``, ``e10`` (energy), ``pc9`` (P_c) as scaled integers, ``own`` (index into
+  ``owners``, -1 for none), ``owners`` (host ids);
 - ``ended``: flights that ended since the last update: ``acid``, ``flight``, ``state``, ``lat``, ``lon``, ``t``;
 - ``clock``: ``step``, ``t``, ``mode``, ``paused``, ``airborne``, ``speed`` (realtime factor, when known),
   ``rate`` (sim seconds per wall second, measured);
@@ -41,12 +42,13 @@ LOG_LINES = 40
 """Log lines a page that connects late gets."""
 
 
-def _r(a: np.ndarray, nd: int) -> list:
-    return np.round(np.asarray(a, dtype=np.float64), nd).tolist()
+def _ints(a: np.ndarray, scale: float) -> list[int]:
+    return np.rint(np.asarray(a, dtype=np.float64) * scale).astype(np.int64).tolist()
 
 
 def frame_update(f: Frame) -> dict[str, Any]:
-    """The ``frame`` entry of an update (columnar, rounded: 1e-5 deg is about a metre)."""
+    """The ``frame`` entry of an update: columnar, in scaled integers (JSON writes them 4x faster than floats):
+    ``lat5``/``lon5`` [1e-5 deg, about a metre], ``hdg`` [deg], ``e10`` [0.1 kWh], ``pc9`` [1e-9]."""
     owners = list(f.owners) if f.owners is not None else [""] * len(f.acids)
     names: list[str] = []
     index: dict[str, int] = {}
@@ -60,10 +62,9 @@ def frame_update(f: Frame) -> dict[str, Any]:
             i = index[o] = len(names)
             names.append(o)
         own.append(i)
-    pc = np.asarray(f.p_casualty, dtype=np.float64)
     return {"step": int(f.step), "t": float(f.t), "episode": f.episode, "acid": list(f.acids),
-            "lat": _r(f.lat, 5), "lon": _r(f.lon, 5), "hdg": _r(f.heading_deg, 1), "e": _r(f.energy_kwh, 2),
-            "pc": [float(f"{v:.3g}") for v in pc.tolist()], "own": own, "owners": names}
+            "lat5": _ints(f.lat, 1e5), "lon5": _ints(f.lon, 1e5), "hdg": _ints(f.heading_deg, 1.0),
+            "e10": _ints(f.energy_kwh, 10.0), "pc9": _ints(f.p_casualty, 1e9), "own": own, "owners": names}
 
 
 def host_counts(f: Frame | None, alive: Iterable[str] | None = None) -> list[dict[str, Any]]:

@@ -51,7 +51,7 @@ def test_live_sim_in_chromium(tmp_path) -> None:
             page.wait_for_function("document.body.dataset.mode === 'live'", timeout=20_000)
             page.wait_for_function("!document.getElementById('live-controls').hidden")
             page.click("#btn-op")  # the sim starts held: OP runs it
-            page.wait_for_function("Number(document.body.dataset.step) >= 40", timeout=60_000)
+            page.wait_for_function("Number(document.body.dataset.step) >= 150", timeout=60_000)
             page.click("#btn-hold")
             deadline = time.monotonic() + 20
             while True:
@@ -94,6 +94,7 @@ def test_live_sim_in_chromium(tmp_path) -> None:
             details = page.inner_text("#details")
             assert picked in nxt.acids and picked in details
             assert "last actions" in details and f"{nxt.step}:" in details
+            page.wait_for_timeout(300)  # its route is drawn
             shot = tmp_path / "view_live.png"
             page.screenshot(path=str(shot))
             _keep_screenshot(shot)

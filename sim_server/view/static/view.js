@@ -24,7 +24,7 @@
     drawn: 0,
     xy: { x: new Float64Array(0), y: new Float64Array(0) },
     stats: { updates: 0, frames: 0, draws: 0, parseMs: 0, applyMs: 0, drawMs: 0, lastDrawMs: 0, bytes: 0, t0: performance.now() },
-    bg: null, bgKey: "", popImg: null, drawPending: false,
+    bg: null, bgKey: "", popImg: null, drawPending: false, syncTiming: false,
   };
   window.aamcmView = S;
 
@@ -88,8 +88,8 @@
     return mix(BLUE, RED, Math.round(u * 8) / 8);
   }
   function colourOf(f, i) {
-    if (S.colourBy === "energy") return energyColour(f.e[i]);
-    if (S.colourBy === "pc") return pcColour(f.pc[i]);
+    if (S.colourBy === "energy") return energyColour(f.e10[i] / 10);
+    if (S.colourBy === "pc") return pcColour(f.pc9[i] * 1e-9);
     const o = f.own[i];
     return hostColour(o >= 0 ? f.owners[o] : "");
   }
@@ -146,13 +146,13 @@
   function takeFrame(f) {
     const n = f.acid.length;
     const xs = new Float64Array(n), ys = new Float64Array(n);
-    const c = S.scene ? S.scene.center : [f.lat[0] || 0, f.lon[0] || 0];
+    const c = S.scene ? S.scene.center : [(f.lat5[0] || 0) * 1e-5, (f.lon5[0] || 0) * 1e-5];
     const kx = M_PER_DEG * Math.cos(c[0] * Math.PI / 180);
     const seen = new Set();
     const newEpisode = S.frame && f.episode != null && S.frame.episode != null && f.episode !== S.frame.episode;
     if (newEpisode || (S.frame && f.step < S.frame.step)) S.trails.clear();
     for (let i = 0; i < n; i++) {
-      const x = (f.lon[i] - c[1]) * kx, y = (f.lat[i] - c[0]) * M_PER_DEG;
+      const x = (f.lon5[i] * 1e-5 - c[1]) * kx, y = (f.lat5[i] * 1e-5 - c[0]) * M_PER_DEG;
       xs[i] = x; ys[i] = y;
       const id = f.acid[i];
       seen.add(id);
@@ -257,8 +257,11 @@
         g.setLineDash([5, 4]); g.lineWidth = 1; g.beginPath(); circle(g, px, py, hz.radius_m * k); g.stroke();
         g.setLineDash([]);
       }
-      g.fillStyle = col; g.font = "600 11px system-ui, sans-serif";
-      g.fillText(hz.kind === "nofly" ? "no-fly" : "loss of control", px + hz.reach_m * k * 0.72 + 3, py - hz.reach_m * k * 0.72);
+      const label = hz.kind === "nofly" ? "no-fly zone" : "loss-of-control field";
+      const lx = px + hz.reach_m * k * 0.72 + 3, ly = py - hz.reach_m * k * 0.72 - 2;
+      g.font = "600 11px system-ui, sans-serif"; g.lineJoin = "round"; g.lineWidth = 3;
+      g.strokeStyle = "rgba(255,255,255,.9)"; g.strokeText(label, lx, ly);
+      g.fillStyle = col; g.fillText(label, lx, ly);
     }
   }
 
@@ -312,7 +315,7 @@
         a.push(i);
       }
       const k = S.view.scale, cx = S.view.cx, cy = S.view.cy, hw = w / 2, hh = h / 2;
-      ctx.lineWidth = 1.2; ctx.globalAlpha = 0.55;
+      ctx.lineWidth = 1; ctx.globalAlpha = 0.55;  // 1 px: the rasteriser's hairline path, 3x cheaper than 1.2 px
       for (const [c, idx] of groups) {      // trails
         ctx.strokeStyle = c; ctx.beginPath();
         for (const i of idx) {
@@ -361,6 +364,7 @@
     ds.t = f ? String(f.t) : "";
     ds.episode = f && f.episode != null ? String(f.episode) : "";
     renderScaleBar();
+    if (S.syncTiming) ctx.getImageData(0, 0, 1, 1);  // benchmarks: wait for the canvas raster, so it is timed too
     const dtDraw = performance.now() - t0;
     S.stats.draws++; S.stats.drawMs += dtDraw; S.stats.lastDrawMs = dtDraw;
   }
