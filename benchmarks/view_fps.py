@@ -118,8 +118,8 @@ def measure(n: int, rate: float, seconds: float, page) -> dict[str, Any]:
     server.start()
     try:
         page.goto(server.url)
-        page.wait_for_function(f"window.aamcmView && window.aamcmView.frame && window.aamcmView.frame.acid.length === {n}",
-                               timeout=60_000)
+        ready = f"window.aamcmView && window.aamcmView.frame && window.aamcmView.frame.acid.length === {n}"
+        page.wait_for_function(ready, timeout=60_000)
         page.evaluate("window.aamcmView.syncTiming = true")  # draw time includes the canvas raster
         page.wait_for_timeout(1000)  # warm up (JIT, first layout)
         s0 = page.evaluate("JSON.stringify(window.aamcmView.stats)")
