@@ -17,9 +17,7 @@ import zenoh
 import sim_server
 from protocol import (
     ACTION_NAMES,
-    FEATURE_NAMES,
     N_ACTIONS,
-    OBS_DIM,
     SCHEMA_VERSION,
     ControlReply,
     ControlRequest,
@@ -113,8 +111,8 @@ class ControlVerbs:
             "lockstep_timeout_s": self.opts.lockstep_timeout,
             "n_actions": N_ACTIONS,
             "action_names": list(ACTION_NAMES),
-            "obs_dim": OBS_DIM,
-            "feature_names": list(FEATURE_NAMES),
+            "obs_dim": sim.obs_dim,  # 128 on nyc: 41 + 3 per vertiport of the scenario
+            "feature_names": list(sim.obs_layout.names),
             "vertiports": [{"id": v, "name": n, "lat": float(la), "lon": float(lo)} for v, n, (la, lo) in
                            zip(sc.vertiport_ids, sc.vertiport_names, sc.vertiport_latlon.tolist(), strict=True)],
             "counters": dict(self.counters),
@@ -157,7 +155,8 @@ class ControlVerbs:
         scenario = self.scenario if scen_name == o.scenario else load_scenario(scen_name)
         energy = a.get("energy") or self.sim.config.energy.initial_kwh
         config = build_config(task, scenario=scen_name, energy=energy, placement=o.placement,
-                              window_h=self.sim.config.traffic.window_h, fleet=self.sim.config.traffic.fleet_size)
+                              window_h=self.sim.config.traffic.window_h, fleet=self.sim.config.traffic.fleet_size,
+                              zero_population=o.zero_population)
         seed = a.get("seed", self.seed)
         day = a.get("day", self.day)
         self._abort_step_requests("interrupted by reset")
