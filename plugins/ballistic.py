@@ -262,12 +262,22 @@ def casualty_probability(
 ) -> tuple[np.ndarray, np.ndarray]:
     """(P_c, P_p): P_p = clip(A_c/A_bin, 0, 1), P_c = 1 - (1 - P_p)^N for N = ``people`` (>= 0, real)."""
     n = np.asarray(people, dtype=float)
+    p = person_fraction(casualty_area_m2, bin_area_m2)
+    p_c = np.empty(n.shape)
+    _casualty(np.ascontiguousarray(n).reshape(-1), log1m(p), p_c.reshape(-1))
+    return p_c, np.full_like(n, p)
+
+
+def log1m(p: float) -> float:
+    """log(1 - p) for P_p in [0, 1] (-inf at 1, where a bin's single person is surely hit)."""
+    return -math.inf if p >= 1.0 else math.log1p(-p)
+
+
+def person_fraction(casualty_area_m2: float, bin_area_m2: float) -> float:
+    """P_p = clip(A_c / A_bin, 0, 1): the chance that one given person of the bin is inside the casualty area."""
     if not bin_area_m2 > 0:
         raise ValueError(f"bin_area_m2 must be positive, got {bin_area_m2}")
-    p = min(max(float(casualty_area_m2) / float(bin_area_m2), 0.0), 1.0)
-    p_c = np.empty(n.shape)
-    _casualty(np.ascontiguousarray(n).reshape(-1), p, p_c.reshape(-1))
-    return p_c, np.full_like(n, p)
+    return min(max(float(casualty_area_m2) / float(bin_area_m2), 0.0), 1.0)
 
 
 def population_penalty(p_c: np.ndarray | float, p_p: np.ndarray | float, b: float = 0.001) -> np.ndarray:
@@ -325,27 +335,43 @@ def _lookup(h, v, distance, t_fall, dxdh_top, dtdh_top, s_step, v_step, h_max, o
 
 
 @jit
-def _slot_impacts(F, slots, distance, t_fall, dxdh_top, dtdh_top, s_step, v_step, h_max, out_x, out_y):
-    above_any = False
+def above_table(F, slots, h_max):
+    """Whether any of ``slots`` flies above the table (the lookup then adds the fall from h_max to all)."""
     for k in range(slots.size):
         if F[K.ALT, slots[k]] - h_max > 0:
-            above_any = True
-            break
-    for k in range(slots.size):
-        s = slots[k]
-        d, tf = _lookup_at(F[K.ALT, s], F[K.TAS, s], distance, t_fall, dxdh_top, dtdh_top, s_step, v_step, h_max,
-                           above_any)
-        out_x[k] = F[K.X, s] + d * F[K.HX, s] + F[K.WIND_X, s] * tf
-        out_y[k] = F[K.Y, s] + d * F[K.HY, s] + F[K.WIND_Y, s] * tf
+            return True
+    return False
 
 
 @jit
-def _casualty(n, p, out):
-    lg = math.log1p(-p)
+def impact_of_slot(F, s, distance, t_fall, dxdh_top, dtdh_top, s_step, v_step, h_max, above_any):
+    """Impact point of slot ``s`` of the core's slot matrix F: the air speed along the heading vector, then
+    carried by the wind for the fall time."""
+    d, tf = _lookup_at(F[K.ALT, s], F[K.TAS, s], distance, t_fall, dxdh_top, dtdh_top, s_step, v_step, h_max,
+                       above_any)
+    return F[K.X, s] + d * F[K.HX, s] + F[K.WIND_X, s] * tf, F[K.Y, s] + d * F[K.HY, s] + F[K.WIND_Y, s] * tf
+
+
+@jit
+def _slot_impacts(F, slots, distance, t_fall, dxdh_top, dtdh_top, s_step, v_step, h_max, out_x, out_y):
+    above_any = above_table(F, slots, h_max)
+    for k in range(slots.size):
+        out_x[k], out_y[k] = impact_of_slot(F, slots[k], distance, t_fall, dxdh_top, dtdh_top, s_step, v_step,
+                                            h_max, above_any)
+
+
+@jit
+def casualty_of(people, log1m_p):
+    """P_c = 1 - (1 - P_p)^N for N = ``people`` (NaN and negatives count as 0), ``log1m_p`` = log1p(-P_p)."""
+    x = people
+    if x != x:
+        x = 0.0
+    x = fmax(x, 0.0)
+    c = -math.expm1(x * log1m_p) if x > 0 else 0.0  # accurate for small P_p
+    return fmin(fmax(c, 0.0), 1.0)
+
+
+@jit
+def _casualty(n, log1m_p, out):
     for k in range(n.size):
-        x = n[k]
-        if x != x:
-            x = 0.0
-        x = fmax(x, 0.0)
-        c = -math.expm1(x * lg) if x > 0 else 0.0  # 1 - (1 - P_p)^N, accurate for small P_p
-        out[k] = fmin(fmax(c, 0.0), 1.0)
+        out[k] = casualty_of(n[k], log1m_p)

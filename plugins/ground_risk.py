@@ -19,10 +19,20 @@ from typing import Any
 
 import numpy as np
 
+from sim_server.core import kernel as K
 from sim_server.core.errors import StackError
+from sim_server.core.kernel import jit
 
-from .ballistic import BallisticConfig, BallisticTable, casualty_probability
-from .population import PopulationRaster, cached_synthetic_nyc, load_population
+from .ballistic import (
+    BallisticConfig,
+    BallisticTable,
+    above_table,
+    casualty_of,
+    impact_of_slot,
+    log1m,
+    person_fraction,
+)
+from .population import PopulationRaster, cached_synthetic_nyc, load_population, people_at
 
 UPDATE_INTERVAL = 5.0  # [s], the decision interval
 PLUGIN_NAME = "ground_risk"
@@ -64,17 +74,43 @@ def hour_of_day(sim) -> float:
 
 def casualty_at(sim, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(P_c, P_p) of slots ``s`` if they fell from where they are now."""
+    s = np.ascontiguousarray(s, dtype=np.int64).reshape(-1)
+    p_c = np.empty(len(s))
+    p_p = _casualties(sim, s, p_c)
+    return p_c, np.full(len(s), p_p)
+
+
+def _casualties(sim, s: np.ndarray, out: np.ndarray, write: bool = False) -> float:
+    """P_c of slots ``s`` into ``out`` (and into the state with ``write``) in one compiled pass: ballistic
+    impact, people in that bin at this time of day, casualty probability. Returns P_p."""
     d = _data(sim)
-    ix, iy = d["table"].slot_impacts(sim.state.f, s)
-    people = d["raster"].people(ix, iy, hour_of_day(sim))
-    return casualty_probability(people, sim.config.ground_risk.casualty_area_m2, d["raster"].bin_area_m2)
+    t, r = d["table"], d["raster"]
+    a, b = r.weights(hour_of_day(sim))
+    p_p = person_fraction(sim.config.ground_risk.casualty_area_m2, r.bin_area_m2)
+    _slot_casualty(sim.state.f, s, t.distance, t.t_fall, t._dxdh_top, t._dtdh_top, t.s_step, t.v_step,
+                   float(t.config.h_max_m), r.residential, r.daytime, r.x0, r.y0, r.cell_m, a, b, p_p,
+                   log1m(p_p), out, write)
+    return p_p
+
+
+@jit
+def _slot_casualty(F, slots, distance, t_fall, dxdh_top, dtdh_top, s_step, v_step, h_max, residential, daytime, x0,
+                   y0, cell_m, a, b, p_p, log1m_p, out, write):
+    above_any = above_table(F, slots, h_max)
+    for k in range(slots.size):
+        s = slots[k]
+        ix, iy = impact_of_slot(F, s, distance, t_fall, dxdh_top, dtdh_top, s_step, v_step, h_max, above_any)
+        c = casualty_of(np.float64(people_at(residential, daytime, x0, y0, cell_m, ix, iy, a, b)), log1m_p)
+        out[k] = c
+        if write:
+            F[K.P_CASUALTY, s] = c
+            F[K.P_PEOPLE, s] = p_p
 
 
 def _set(sim, s: np.ndarray) -> None:
     if len(s):
-        p_c, p_p = casualty_at(sim, s)
-        sim.state.p_casualty[s] = p_c
-        sim.state.p_people[s] = p_p
+        s = np.ascontiguousarray(s, dtype=np.int64)
+        _casualties(sim, s, np.empty(len(s)), write=True)
 
 
 def reset(sim) -> None:

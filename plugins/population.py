@@ -98,6 +98,7 @@ import numpy as np
 
 from sim_server.core.errors import ConfigError
 from sim_server.core.geo import Projection
+from sim_server.core.kernel import jit
 
 log = logging.getLogger(__name__)
 
@@ -235,24 +236,57 @@ class PopulationRaster:
 
         ``x``, ``y`` and ``hour`` broadcast together; points outside the raster (or NaN) give 0.
         """
-        if np.ndim(hour) == 0:  # one time of day for all points (the simulation's case): weight once
+        if np.ndim(hour) == 0:  # one time of day for all points (the simulation's case): weight once, float32
             x, y = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
-            h = float(hour)
-        else:
-            x, y, h = np.broadcast_arrays(
-                np.asarray(x, dtype=float), np.asarray(y, dtype=float), np.asarray(hour, dtype=float)
-            )
-        ny, nx = self.shape
-        fi = (x - self.x0) / self.cell_m
-        fj = (y - self.y0) / self.cell_m
-        inside = (fi >= 0) & (fi < nx) & (fj >= 0) & (fj < ny)
-        i = np.where(inside, fi, 0).astype(np.intp)
-        j = np.where(inside, fj, 0).astype(np.intp)
-        np.minimum(i, nx - 1, out=i)  # guards rounding at the far edge
-        np.minimum(j, ny - 1, out=j)
-        w = daytime_weight(h) if np.ndim(h) else float(daytime_weight(h))
-        n = self.residential[j, i] * (1.0 - w) + self.daytime[j, i] * w
-        return np.where(inside, n, 0.0)
+            out = np.empty(x.shape, dtype=np.float32)
+            a, b = self.weights(float(hour))
+            _people_scalar_hour(self.residential, self.daytime, self.x0, self.y0, self.cell_m,
+                                np.ascontiguousarray(x).reshape(-1), np.ascontiguousarray(y).reshape(-1), a, b,
+                                out.reshape(-1))
+            return out
+        x, y, h = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float),
+                                      np.asarray(hour, dtype=float))
+        out = np.empty(x.shape)
+        _people_per_point(self.residential, self.daytime, self.x0, self.y0, self.cell_m,
+                          np.ascontiguousarray(x).reshape(-1), np.ascontiguousarray(y).reshape(-1),
+                          np.ascontiguousarray(daytime_weight(h), dtype=float).reshape(-1), out.reshape(-1))
+        return out
+
+    @staticmethod
+    def weights(hour: float) -> tuple[np.float32, np.float32]:
+        """The float32 factors (1 - w(h), w(h)) of the residential and daytime grids at one time of day."""
+        return _weights(float(hour))
+
+
+@lru_cache(maxsize=16)
+def _weights(hour: float) -> tuple[np.float32, np.float32]:
+    w = float(daytime_weight(hour))
+    return np.float32(1.0 - w), np.float32(w)
+
+
+@jit
+def people_at(residential, daytime, x0, y0, cell_m, x, y, a, b):
+    """People in the bin holding (x, y): residential * a + daytime * b (0 outside the raster or for NaN)."""
+    ny, nx = residential.shape
+    fi = (x - x0) / cell_m
+    fj = (y - y0) / cell_m
+    if not (fi >= 0 and fi < nx and fj >= 0 and fj < ny):
+        return residential[0, 0] * 0 + b * 0  # a zero of the grids' (and factors') type
+    i = min(int(fi), nx - 1)  # guards rounding at the far edge
+    j = min(int(fj), ny - 1)
+    return residential[j, i] * a + daytime[j, i] * b
+
+
+@jit
+def _people_scalar_hour(residential, daytime, x0, y0, cell_m, x, y, a, b, out):
+    for k in range(x.size):
+        out[k] = people_at(residential, daytime, x0, y0, cell_m, x[k], y[k], a, b)
+
+
+@jit
+def _people_per_point(residential, daytime, x0, y0, cell_m, x, y, w, out):
+    for k in range(x.size):
+        out[k] = people_at(residential, daytime, x0, y0, cell_m, x[k], y[k], 1.0 - w[k], w[k])
 
 
 def _gaussian_grid(area: GaussianArea, cx: float, cy: float, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
