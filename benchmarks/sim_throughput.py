@@ -31,15 +31,19 @@ def measure(batch: int = 1, hours: float = 3.0, task: str = "T5", seed: int = 0)
     sim = Simulation(cfg, scenario, [EpisodeSpec(seed, day) for day in range(batch)])
     airborne = 0
     t0 = time.perf_counter()
+    c0 = time.process_time()
     while not sim.done.all():
         sim.observe()
         airborne += int(sim.state.active.sum())
         sim.step()
     wall = time.perf_counter() - t0
+    cpu = time.process_time() - c0
     ac_s = airborne * cfg.decision_dt_s
-    return {"episodes": batch, "wall_s": round(wall, 3), "aircraft_s": ac_s,
+    # the CPU-time rate is what one idle core would give: on a machine shared with other jobs the wall-clock
+    # rate also measures how much of a core the scheduler gave us
+    return {"episodes": batch, "wall_s": round(wall, 3), "cpu_s": round(cpu, 3), "aircraft_s": ac_s,
             "mean_airborne_per_episode": round(airborne / sim.k / batch, 1),
-            "aircraft_s_per_s": round(ac_s / wall)}
+            "aircraft_s_per_s": round(ac_s / wall), "aircraft_s_per_cpu_s": round(ac_s / cpu)}
 
 
 def main() -> None:

@@ -7,7 +7,10 @@ A plugin is a module whose ``init_plugin()`` returns ``(config, stackfunctions)`
   ``reset(sim)`` (after the traffic is generated, before flights are loaded: may fill flight columns),
   ``preupdate(sim)`` (before a physics step, at its interval), ``update(sim)`` (at the decision boundary,
   at its interval), ``spawn(sim, slots)`` (flights just departed), ``terminal(sim, slots)`` (flights
-  just ended).
+  just ended), and ``terminal_codes``: the terminal state codes (``sim_server.core.terminal``) whose
+  flights the terminal hook wants to see (default: all). The core ends the other flights inside its
+  compiled physics step without calling back, so a hook that only cares about falls costs nothing when
+  aircraft land.
 - ``stackfunctions``: ``{"NAME": ("NAME usage [units]", function, "help")}``; ``function(sim, args)``
   gets the comma/space-separated arguments as strings, returns a message, raises ``StackError``.
 
@@ -51,6 +54,7 @@ class Plugin:
     update: Hook | None = None
     spawn: Hook | None = None
     terminal: Hook | None = None
+    terminal_codes: frozenset[int] | None = None  # None: every code
     commands: dict[str, tuple[str, Callable, str]] = field(default_factory=dict)
 
     def due(self, t_prev: float, t_now: float) -> bool:
@@ -78,7 +82,8 @@ def load_plugin(name: str) -> Plugin:
     if not hasattr(module, "init_plugin"):
         raise ConfigError(f"plugin module {mods[name]} has no init_plugin()")
     config, commands = module.init_plugin()
-    known = {"plugin_name", "plugin_type", "update_interval", "reset", "preupdate", "update", "spawn", "terminal"}
+    known = {"plugin_name", "plugin_type", "update_interval", "reset", "preupdate", "update", "spawn", "terminal",
+             "terminal_codes"}
     bad = set(config) - known
     if bad:
         raise ConfigError(f"plugin {name}: unknown config keys {sorted(bad)}")
@@ -91,6 +96,7 @@ def load_plugin(name: str) -> Plugin:
         update=config.get("update"),
         spawn=config.get("spawn"),
         terminal=config.get("terminal"),
+        terminal_codes=frozenset(int(c) for c in config["terminal_codes"]) if "terminal_codes" in config else None,
         commands={k.upper(): tuple(v) for k, v in (commands or {}).items()},
     )
 

@@ -291,13 +291,13 @@ def population_penalty(p_c: np.ndarray | float, p_p: np.ndarray | float, b: floa
 # ====================================================================================== compiled loops
 
 
-@jit
+@jit(inline=True)
 def _bilinear(tab, i, j, a, b):
     return (tab[i, j] * (1 - a) * (1 - b) + tab[i + 1, j] * a * (1 - b) + tab[i, j + 1] * (1 - a) * b
             + tab[i + 1, j + 1] * a * b)
 
 
-@jit
+@jit(inline=True)
 def _lookup_at(hh, vv, distance, t_fall, dxdh_top, dtdh_top, s_step, v_step, h_max, above_any):
     """Travel and fall time of one body (NaN altitude or speed counts as 0; above h_max: the table's top
     plus the constant-velocity fall from there, applied when ``above_any``, as the whole batch is)."""
@@ -343,7 +343,7 @@ def above_table(F, slots, h_max):
     return False
 
 
-@jit
+@jit(inline=True)
 def impact_of_slot(F, s, distance, t_fall, dxdh_top, dtdh_top, s_step, v_step, h_max, above_any):
     """Impact point of slot ``s`` of the core's slot matrix F: the air speed along the heading vector, then
     carried by the wind for the fall time."""
@@ -360,7 +360,7 @@ def _slot_impacts(F, slots, distance, t_fall, dxdh_top, dtdh_top, s_step, v_step
                                             h_max, above_any)
 
 
-@jit
+@jit(inline=True)
 def casualty_of(people, log1m_p):
     """P_c = 1 - (1 - P_p)^N for N = ``people`` (NaN and negatives count as 0), ``log1m_p`` = log1p(-P_p)."""
     x = people

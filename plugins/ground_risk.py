@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from sim_server.core import kernel as K
+from sim_server.core import terminal as T
 from sim_server.core.errors import StackError
 from sim_server.core.kernel import jit
 
@@ -88,19 +89,19 @@ def _casualties(sim, s: np.ndarray, out: np.ndarray, write: bool = False) -> flo
     a, b = r.weights(hour_of_day(sim))
     p_p = person_fraction(sim.config.ground_risk.casualty_area_m2, r.bin_area_m2)
     _slot_casualty(sim.state.f, s, t.distance, t.t_fall, t._dxdh_top, t._dtdh_top, t.s_step, t.v_step,
-                   float(t.config.h_max_m), r.residential, r.daytime, r.x0, r.y0, r.cell_m, a, b, p_p,
+                   float(t.config.h_max_m), r.grids, r.x0, r.y0, r.cell_m, a, b, p_p,
                    log1m(p_p), out, write)
     return p_p
 
 
 @jit
-def _slot_casualty(F, slots, distance, t_fall, dxdh_top, dtdh_top, s_step, v_step, h_max, residential, daytime, x0,
-                   y0, cell_m, a, b, p_p, log1m_p, out, write):
+def _slot_casualty(F, slots, distance, t_fall, dxdh_top, dtdh_top, s_step, v_step, h_max, grids, x0, y0, cell_m, a,
+                   b, p_p, log1m_p, out, write):
     above_any = above_table(F, slots, h_max)
     for k in range(slots.size):
         s = slots[k]
         ix, iy = impact_of_slot(F, s, distance, t_fall, dxdh_top, dtdh_top, s_step, v_step, h_max, above_any)
-        c = casualty_of(np.float64(people_at(residential, daytime, x0, y0, cell_m, ix, iy, a, b)), log1m_p)
+        c = casualty_of(np.float64(people_at(grids, x0, y0, cell_m, ix, iy, a, b)), log1m_p)
         out[k] = c
         if write:
             F[K.P_CASUALTY, s] = c
@@ -125,12 +126,13 @@ def spawn(sim, s: np.ndarray) -> None:
     _set(sim, s)
 
 
-def terminal(sim, s: np.ndarray) -> None:
-    from sim_server.core import terminal as T
+FALLS = (T.OUT_OF_ENERGY, T.LOSS_OF_CONTROL)
+"""The terminal states in which the aircraft falls (its terminal P_c is where it falls)."""
 
+
+def terminal(sim, s: np.ndarray) -> None:
     c = sim.state.terminal[s]
-    falls = s[(c == T.OUT_OF_ENERGY) | (c == T.LOSS_OF_CONTROL)]  # np.isin costs 10x more on a few slots
-    _set(sim, falls)
+    _set(sim, s[(c == FALLS[0]) | (c == FALLS[1])])
 
 
 def _poptime(sim, args: list[str]) -> str:
@@ -151,7 +153,7 @@ def _poptime(sim, args: list[str]) -> str:
 
 def init_plugin():
     config = {"plugin_name": "GROUND_RISK", "plugin_type": "sim", "update_interval": UPDATE_INTERVAL,
-              "reset": reset, "update": update, "spawn": spawn, "terminal": terminal}
+              "reset": reset, "update": update, "spawn": spawn, "terminal": terminal, "terminal_codes": FALLS}
     stackfunctions = {"POPTIME": ("POPTIME hour[h] | POPTIME AUTO", _poptime,
                                   "Fix the time of day of the population raster, or follow the clock")}
     return config, stackfunctions

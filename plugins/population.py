@@ -212,6 +212,14 @@ class PopulationRaster:
     def shape(self) -> tuple[int, int]:
         return self.residential.shape
 
+    @cached_property
+    def grids(self) -> np.ndarray:
+        """(ny, nx, 2) float32: each bin's residential and daytime people side by side, so that a lookup
+        reads one cache line (what :meth:`people` and the ground-risk kernel read)."""
+        g = np.ascontiguousarray(np.stack([self.residential, self.daytime], axis=-1))
+        g.setflags(write=False)
+        return g
+
     @property
     def bin_area_m2(self) -> float:
         return self.cell_m * self.cell_m
@@ -240,14 +248,14 @@ class PopulationRaster:
             x, y = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
             out = np.empty(x.shape, dtype=np.float32)
             a, b = self.weights(float(hour))
-            _people_scalar_hour(self.residential, self.daytime, self.x0, self.y0, self.cell_m,
+            _people_scalar_hour(self.grids, self.x0, self.y0, self.cell_m,
                                 np.ascontiguousarray(x).reshape(-1), np.ascontiguousarray(y).reshape(-1), a, b,
                                 out.reshape(-1))
             return out
         x, y, h = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float),
                                       np.asarray(hour, dtype=float))
         out = np.empty(x.shape)
-        _people_per_point(self.residential, self.daytime, self.x0, self.y0, self.cell_m,
+        _people_per_point(self.grids, self.x0, self.y0, self.cell_m,
                           np.ascontiguousarray(x).reshape(-1), np.ascontiguousarray(y).reshape(-1),
                           np.ascontiguousarray(daytime_weight(h), dtype=float).reshape(-1), out.reshape(-1))
         return out
@@ -264,29 +272,30 @@ def _weights(hour: float) -> tuple[np.float32, np.float32]:
     return np.float32(1.0 - w), np.float32(w)
 
 
-@jit
-def people_at(residential, daytime, x0, y0, cell_m, x, y, a, b):
-    """People in the bin holding (x, y): residential * a + daytime * b (0 outside the raster or for NaN)."""
-    ny, nx = residential.shape
+@jit(inline=True)
+def people_at(grids, x0, y0, cell_m, x, y, a, b):
+    """People in the bin holding (x, y): residential * a + daytime * b (``grids`` is
+    :attr:`PopulationRaster.grids`); 0 outside the raster or for NaN."""
+    ny, nx, _ = grids.shape
     fi = (x - x0) / cell_m
     fj = (y - y0) / cell_m
     if not (fi >= 0 and fi < nx and fj >= 0 and fj < ny):
-        return residential[0, 0] * 0 + b * 0  # a zero of the grids' (and factors') type
+        return grids[0, 0, 0] * 0 + b * 0  # a zero of the type the product below has
     i = min(int(fi), nx - 1)  # guards rounding at the far edge
     j = min(int(fj), ny - 1)
-    return residential[j, i] * a + daytime[j, i] * b
+    return grids[j, i, 0] * a + grids[j, i, 1] * b
 
 
 @jit
-def _people_scalar_hour(residential, daytime, x0, y0, cell_m, x, y, a, b, out):
+def _people_scalar_hour(grids, x0, y0, cell_m, x, y, a, b, out):
     for k in range(x.size):
-        out[k] = people_at(residential, daytime, x0, y0, cell_m, x[k], y[k], a, b)
+        out[k] = people_at(grids, x0, y0, cell_m, x[k], y[k], a, b)
 
 
 @jit
-def _people_per_point(residential, daytime, x0, y0, cell_m, x, y, w, out):
+def _people_per_point(grids, x0, y0, cell_m, x, y, w, out):
     for k in range(x.size):
-        out[k] = people_at(residential, daytime, x0, y0, cell_m, x[k], y[k], 1.0 - w[k], w[k])
+        out[k] = people_at(grids, x0, y0, cell_m, x[k], y[k], 1.0 - w[k], w[k])
 
 
 def _gaussian_grid(area: GaussianArea, cx: float, cy: float, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:

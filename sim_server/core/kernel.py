@@ -170,31 +170,103 @@ CLOCK_T, CLOCK_FAILURE, CLOCK_EMPTY, CLOCK_ANY_HEADING = range(4)
 _OPTIONS = {"cache": True, "nogil": True, "error_model": "numpy", "boundscheck": False}
 _uncached_warned = False
 
+# ---------------------------------------------------------------------------------------- the disk cache
+# numba keys a function's cache on its own source file only, but a compiled kernel contains the code of
+# every kernel it calls (inlined or linked, from other files too) and the module constants it read. So
+# every function compiled through jit() is keyed on its own file *and* on all of these sources: editing any
+# of them recompiles the kernels instead of running stale machine code.
+_ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+KERNEL_SOURCES: tuple[str, ...] = tuple(os.path.join(_ROOT, *p.split("/")) for p in (
+    "sim_server/core/kernel.py", "sim_server/core/terminal.py", "sim_server/core/actions.py",
+    "sim_server/core/features.py", "plugins/ballistic.py", "plugins/population.py", "plugins/ground_risk.py",
+))
+_compiled_here: set = set()  # code objects of the functions compiled through jit()
 
-def jit(fn):
-    """Compile ``fn`` like the core's kernels (numba ``njit``, cached on disk; in memory only when no cache
-    folder is writable). Plugins use it for their own hot loops."""
-    global _uncached_warned
+
+def _sources_stamp() -> str:
+    global _SOURCES_STAMP
+    if _SOURCES_STAMP is None:
+        import hashlib
+
+        h = hashlib.sha256()
+        for path in KERNEL_SOURCES:
+            try:
+                with open(path, "rb") as f:
+                    h.update(f.read())
+            except OSError:  # a frozen or partial install: key on what there is
+                h.update(path.encode())
+        _SOURCES_STAMP = h.hexdigest()
+    return _SOURCES_STAMP
+
+
+_SOURCES_STAMP: str | None = None
+
+
+def _install_cache_locators() -> bool:
+    """Put locators first in numba's list that add :func:`_sources_stamp` to the source stamp of the
+    functions compiled through jit() (the same folders as numba's own: NUMBA_CACHE_DIR, the source's
+    __pycache__, the per-user cache). False when this numba has no such machinery."""
     try:
-        return numba.njit(**_OPTIONS)(fn)
+        from numba.core import caching
+    except ImportError:  # pragma: no cover
+        return False
+    impl = getattr(caching, "CacheImpl", None) or getattr(caching, "_CacheImpl", None)
+    names = ("UserProvidedCacheLocator", "InTreeCacheLocator", "UserWideCacheLocator")
+    bases = [getattr(caching, n, None) or getattr(caching, "_" + n, None) for n in names]
+    if impl is None or None in bases or not isinstance(getattr(impl, "_locator_classes", None), list):
+        return False
+    ours = []
+    for base in bases:
+        def stamp(self, _base=base):
+            return (_base.get_source_stamp(self), _sources_stamp())
+
+        def from_function(cls, py_func, py_file, _base=base):
+            if py_func.__code__ not in _compiled_here:
+                return None
+            return super(cls, cls).from_function(py_func, py_file)
+
+        ours.append(type(f"Aamcm{base.__name__.lstrip('_')}", (base,),
+                         {"get_source_stamp": stamp, "from_function": classmethod(from_function),
+                          "__module__": __name__}))
+    impl._locator_classes[:0] = ours
+    return True
+
+
+if not _install_cache_locators():  # pragma: no cover
+    log.warning("this numba has no cache locators to extend: after editing %s, clear the __pycache__ folders "
+                "(numba would keep running the kernels compiled before)", ", ".join(KERNEL_SOURCES))
+
+
+def jit(fn=None, *, inline: bool = False):
+    """Compile ``fn`` like the core's kernels (numba ``njit``, cached on disk; in memory only when no cache
+    folder is writable). Plugins use it for their own hot loops. ``inline=True`` for small helpers: numba
+    then inlines them into their callers, which lets the loops around them vectorise (a call between two
+    separately compiled functions is a real call)."""
+    if fn is None:
+        return lambda f: jit(f, inline=inline)
+    global _uncached_warned
+    opts = {**_OPTIONS, "inline": "always"} if inline else _OPTIONS
+    _compiled_here.add(fn.__code__)
+    try:
+        return numba.njit(**opts)(fn)
     except RuntimeError as e:  # "cannot cache function ...: no locator available"
         if not _uncached_warned:
             log.warning("numba cannot cache the core kernels (%s); they compile at every start. Set "
                         "NUMBA_CACHE_DIR to a writable folder to keep them.", e)
             _uncached_warned = True
-        return numba.njit(**{**_OPTIONS, "cache": False})(fn)
+        return numba.njit(**{**opts, "cache": False})(fn)
 
 
 # ====================================================================================== numpy semantics
 
 
-@jit
+@jit(inline=True)
 def fmax(a, b):
     """np.maximum of two floats (NaN propagates; a tie keeps ``a``, which matters for signed zeros)."""
     return a if (a >= b or a != a) else b
 
 
-@jit
+@jit(inline=True)
 def fmin(a, b):
     """np.minimum of two floats."""
     return a if (a <= b or a != a) else b
@@ -211,7 +283,7 @@ _MOREBITS = 6.123233995736765886130e-17  # pi/4 - double(pi/4)
 EXP_ZERO_BELOW = -750.0  # exp(x) is exactly +0.0 in double for x below this
 
 
-@jit
+@jit(inline=True)
 def atan2_bearing(y, x):
     """atan2(y, x) [rad] in double with basic IEEE arithmetic only (no branches, so loops over it
     vectorise, and no libm, so every CPU gives the same bits): relative error below 2e-16, so rounded to
@@ -222,10 +294,9 @@ def atan2_bearing(y, x):
     swap = ay > ax
     num = ax if swap else ay
     den = ay if swap else ax
-    t = num / den
-    t = 0.0 if den == 0.0 else t
-    red = t > 0.66
-    u = (t - 1.0) / (t + 1.0) if red else t
+    red = num > 0.66 * den  # atan(t) = pi/4 + atan((t - 1) / (t + 1)), t = num / den, in one division
+    u = (num - den) / (num + den) if red else num / den
+    u = 0.0 if den == 0.0 else u
     z = u * u
     p = (((_P0 * z + _P1) * z + _P2) * z + _P3) * z + _P4
     q = ((((z + _Q0) * z + _Q1) * z + _Q2) * z + _Q3) * z + _Q4
@@ -252,7 +323,7 @@ def set_heading(F, slots, deg, hdg_row, x_row, y_row):
         F[y_row, s] = math.cos(r)
 
 
-@jit
+@jit(inline=True)
 def _set_heading_cmd(F, s, deg):
     h = deg % 360.0
     F[HDG_CMD, s] = h
@@ -503,26 +574,34 @@ def _arrivals(F, I, C, B, vp_xy, d_goal, any_heading, ev_slot, ev_code):
     return n
 
 
+@jit(inline=True)
+def wrap360(a):
+    """``a % 360.0`` (Python's modulo: the sign of the divisor) for |a| < 360, without fmod."""
+    return a + 360.0 if a < 0.0 else (0.0 if a == 0.0 else a)
+
+
 @jit
-def _sync_heading(F, flown):
-    """hdg [deg] from the heading vectors (once per decision step), renormalising float drift."""
-    for s in range(F.shape[1]):
-        if not flown[s]:
-            continue
-        hx = F[HX, s]
-        hy = F[HY, s]
+def _sync_heading(F):
+    """hdg [deg] from the heading vectors of every slot (once per decision step), renormalising float drift."""
+    hxs = F[HX]
+    hys = F[HY]
+    hdg = F[HDG]
+    for s in range(hxs.size):  # vectorises
+        hx = hxs[s]
+        hy = hys[s]
         n = 1.0 / math.sqrt(hx * hx + hy * hy)
         hx = hx * n
         hy = hy * n
-        F[HX, s] = hx
-        F[HY, s] = hy
-        F[HDG, s] = (atan2_bearing(hx, hy) * RAD2DEG) % 360.0
+        hxs[s] = hx
+        hys[s] = hy
+        hdg[s] = wrap360(atan2_bearing(hx, hy) * RAD2DEG)
 
 
 @jit
-def advance(F, I, C, B, route_xy, vp_xy, flown, clock, j, j_end, n_sub, resume, dt, windy, d_goal, ev_slot,
-            ev_code):
-    """Physics substeps ``j`` .. ``j_end`` - 1 of a decision step of ``n_sub``, until one ends flights.
+def advance(F, I, C, B, route_xy, vp_xy, flown, clock, j, j_end, n_sub, resume, dt, windy, d_goal, notify,
+            ev_slot, ev_code):
+    """Physics substeps ``j`` .. ``j_end`` - 1 of a decision step of ``n_sub``, until one ends flights that a
+    plugin wants to hear of (``notify[code]``); flights ending with other codes are ended here.
     ``flown``: the slots flying when the step began (the others wait for their next departure, which
     comes after the substeps: they are not moved).
 
@@ -549,7 +628,9 @@ def advance(F, I, C, B, route_xy, vp_xy, flown, clock, j, j_end, n_sub, resume, 
                 clock[CLOCK_EMPTY] = t  # the failed batteries are empty now
             n = _arrivals(F, I, C, B, vp_xy, d_goal, any_heading, ev_slot, ev_code)
             if n:
-                return ARRIVED, j, n
+                n = _end_quietly(F, C, B, ev_slot, ev_code, n, t, notify)
+                if n:
+                    return ARRIVED, j, n
         resume = False
         t = clock[CLOCK_T]
         if t >= clock[CLOCK_EMPTY]:
@@ -561,12 +642,40 @@ def advance(F, I, C, B, route_xy, vp_xy, flown, clock, j, j_end, n_sub, resume, 
                     ev_code[n] = OUT_OF_ENERGY
                     n += 1
             if n:
-                return EMPTIED, j, n
+                if notify[OUT_OF_ENERGY]:
+                    return EMPTIED, j, n
+                terminate(F, C, B, ev_slot[:n], ev_code[:n], t)
             energy_clock(F, B, clock, dt)
         j += 1
     if j >= n_sub:
-        _sync_heading(F, flown)
+        _sync_heading(F)
     return DONE, j, 0
+
+
+@jit
+def _end_quietly(F, C, B, ev_slot, ev_code, n, t, notify):
+    """End the listed flights whose code no plugin wants to hear of; keep the others listed (in order)."""
+    m = 0
+    for k in range(n):
+        s = ev_slot[k]
+        code = ev_code[k]
+        if notify[code]:
+            ev_slot[m] = s
+            ev_code[m] = code
+            m += 1
+        else:
+            _end(F, C, B, s, code, t)
+    return m
+
+
+@jit(inline=True)
+def _end(F, C, B, s, code, t):
+    """The core's part of ending the flight of slot s: idle from now on, its terminal code and time."""
+    B[ACTIVE, s] = False
+    C[TERMINAL, s] = code
+    F[T_END, s] = t
+    F[TAS_CMD, s] = F[TAS, s]
+    F[TAS_CRUISE, s] = F[TAS, s]
 
 
 @jit
@@ -578,11 +687,7 @@ def terminate(F, C, B, slots, codes, t):
         s = slots[i]
         if not B[ACTIVE, s]:
             continue
-        B[ACTIVE, s] = False
-        C[TERMINAL, s] = codes[i]
-        F[T_END, s] = t
-        F[TAS_CMD, s] = F[TAS, s]
-        F[TAS_CRUISE, s] = F[TAS, s]
+        _end(F, C, B, s, codes[i], t)
         slots[n] = s
         codes[n] = codes[i]
         n += 1
@@ -672,8 +777,8 @@ def spawn(F, I, C, B, route_xy, route_rem, slots, flights, flight_next, origin, 
         F[WP_X, s] = route_xy[s, 0, 0]
         F[WP_Y, s] = route_xy[s, 0, 1]
         # heading for the first waypoint (a compass bearing in [0, 360))
-        h = (atan2_bearing(route_xy[s, 0, 0] - x, route_xy[s, 0, 1] - y) * RAD2DEG) % 360.0
-        h = h % 360.0
+        h = wrap360(atan2_bearing(route_xy[s, 0, 0] - x, route_xy[s, 0, 1] - y) * RAD2DEG)
+        h = h % 360.0  # set_heading's own wrap (360.0 itself becomes 0)
         F[HDG, s] = h
         r = h * DEG2RAD
         F[HX, s] = math.sin(r)
@@ -785,7 +890,7 @@ def live_columns(on, kind, want):
     return cols[:n]
 
 
-@jit
+@jit(inline=True)
 def field_at(hz_xy, hz_sigma, on, kind, want, cols, b, px, py):
     """max over episode b's hazards (columns ``cols``; of kind ``want``, or all when < 0) of
     P_H = exp(-d^2 / (2 sigma^2)) at (px, py); 0 without hazards."""
@@ -813,7 +918,7 @@ def field_points(hz_xy, hz_sigma, on, kind, want, ep, px, py, out):
             out[i, j] = field_at(hz_xy, hz_sigma, on, kind, want, cols, b, px[i, j], py[i, j])
 
 
-@jit
+@jit(inline=True)
 def _near(hz_xy, hz_sigma, on, kind, want, cols, b, x, y, radius, sigmas):
     """Whether (x, y) is within ``radius`` (+ ``sigmas`` spreads) of a live hazard of episode b."""
     for c in range(cols.size):
@@ -903,13 +1008,14 @@ def observe_rows(F, I, B, route_xy, route_rem, slots, rows, vp_x32, vp_y32, vp_p
     hazard (P_H beyond is below 1e-21 and taken as 0)."""
     f32 = np.float32
     cols = live_columns(on, kind, -1)
-    nv = vp_x32.size
+    nv = vp_ph.shape[1]
+    nv_pad = vp_x32.size  # padded to whole SIMD vectors by the caller
     n_theta = ring_sin.size
     k_dest = 9 + 4 * N_WPT
     k_ring = k_dest + 3
     k_vp = k_dest + 4 + n_theta
-    dist = np.empty(nv, np.float32)
-    rel = np.empty(nv, np.float32)
+    dist = np.empty(nv_pad, np.float32)
+    rel = np.empty(nv_pad, np.float32)
     for i in range(slots.size):
         s = slots[i]
         b = I[EP, s]
@@ -954,7 +1060,7 @@ def observe_rows(F, I, B, route_xy, route_rem, slots, rows, vp_x32, vp_y32, vp_p
         y32 = f32(y)
         hx = f32(F[HX, s])
         hy = f32(F[HY, s])
-        for v in range(nv):  # vectorises
+        for v in range(nv_pad):  # vectorises
             dxv = vp_x32[v] - x32
             dyv = vp_y32[v] - y32
             dist[v] = np.sqrt(dxv * dxv + dyv * dyv)

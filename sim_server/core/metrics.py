@@ -22,6 +22,9 @@ class FlightLog:
     def __init__(self) -> None:
         self._chunks: list[dict[str, np.ndarray]] = []
         self._tracks: list[np.ndarray] = []
+        # chunks whose tracks are not cut out yet: (the simulation's track array, index of the chunk); a track
+        # is cut from that array only when asked for (its rows up to the flight's end are never written again)
+        self._untracked: list[tuple[np.ndarray, int]] = []
         self._count = 0
 
     def add(self, sim: Simulation, s: np.ndarray) -> None:
@@ -48,11 +51,8 @@ class FlightLog:
         }
         self._chunks.append(chunk)
         self._count += len(s)
-        if sim.config.record_tracks:
-            for i, slot in enumerate(s):
-                past = sim.track_xy(int(slot), int(chunk["k_spawn"][i]), sim.k - 1)
-                end = np.array([[chunk["x_end"][i], chunk["y_end"][i]]], dtype=np.float32)
-                self._tracks.append(np.vstack([past, end]))
+        if sim.config.record_tracks and sim._track is not None:
+            self._untracked.append((sim._track, len(self._chunks) - 1))
 
     def __len__(self) -> int:
         return self._count
@@ -74,6 +74,15 @@ class FlightLog:
         return {k: v[skip:] for k, v in cols.items()} if start else cols
 
     def tracks(self) -> list[np.ndarray]:
+        """Each finished flight's positions at every decision step it flew, then where it ended, (K, 2) float32
+        [m]; in the order of the flights (empty without ``record_tracks``)."""
+        for track, ci in self._untracked:
+            c = self._chunks[ci]
+            for slot, k0, k1, x, y in zip(c["slot"].tolist(), c["k_spawn"].tolist(), c["k_end"].tolist(),
+                                          c["x_end"].tolist(), c["y_end"].tolist(), strict=True):
+                end = np.array([[x, y]], dtype=np.float32)
+                self._tracks.append(np.vstack([track[k0:k1, slot], end]))
+        self._untracked.clear()
         return self._tracks
 
 

@@ -89,10 +89,23 @@ class Simulation:
         self._updates = [p for p in self.plugins if p.update is not None]
         self._spawn_hooks = [p for p in self.plugins if p.spawn is not None]
         self._terminal_hooks = [p for p in self.plugins if p.terminal is not None]
+        # the terminal codes some hook wants to hear of: the physics ends the other flights without calling back
+        self._hook_codes = []  # per terminal hook: a mask over the codes, or None for all of them
+        for p in self._terminal_hooks:
+            mask = None
+            if p.terminal_codes is not None:
+                mask = np.zeros(len(T.TERMINAL_STATES), dtype=bool)
+                mask[list(p.terminal_codes)] = True
+            self._hook_codes.append(mask)
+        self._notify = np.zeros(len(T.TERMINAL_STATES), dtype=bool)
+        for mask in self._hook_codes:
+            self._notify |= True if mask is None else mask
         self.plugin_data: dict[str, object] = {}
         self.vp_xy = np.ascontiguousarray(scenario.vertiport_xy, dtype=np.float64)
-        self._vp_x32 = self.vp_xy[:, 0].astype(np.float32)
-        self._vp_y32 = self.vp_xy[:, 1].astype(np.float32)
+        # float32 vertiport positions for the observation, padded to whole SIMD vectors (16 lanes)
+        pad = -len(self.vp_xy) % 16
+        self._vp_x32 = np.concatenate([self.vp_xy[:, 0], np.repeat(self.vp_xy[-1:, 0], pad)]).astype(np.float32)
+        self._vp_y32 = np.concatenate([self.vp_xy[:, 1], np.repeat(self.vp_xy[-1:, 1], pad)]).astype(np.float32)
         # the observation table of this scenario: 41 + 3 features per vertiport (128 on nyc)
         self.obs_layout = observation_layout(scenario.n_vertiports)
         self.obs_dim = self.obs_layout.dim
@@ -362,7 +375,7 @@ class Simulation:
         resume = False
         while True:
             status, j, n = K.advance(st.f, st.i, st.c, st.b, st.route_xy, self.vp_xy, flown, self._clock, j, j_end,
-                                     n_sub, resume, dt, self._windy, dg, self._ev_slot, self._ev_code)
+                                     n_sub, resume, dt, self._windy, dg, self._notify, self._ev_slot, self._ev_code)
             if status == K.DONE:
                 return
             # flights ended inside the substep: terminate them now (plugins' hooks see that moment)
@@ -380,11 +393,16 @@ class Simulation:
         s = np.array(s, dtype=np.int64).reshape(-1)  # a copy: the kernel compacts it
         codes = np.array(np.broadcast_to(np.asarray(code, dtype=np.int8), s.shape))
         n = K.terminate(st.f, st.c, st.b, s, codes, self.t)
-        if n == 0:
+        if n == 0 or not self._terminal_hooks:
             return
-        s = s[:n]
-        for p in self._terminal_hooks:
-            p.terminal(self, s)
+        s, codes = s[:n], codes[:n]
+        for p, mask in zip(self._terminal_hooks, self._hook_codes, strict=True):
+            if mask is None:
+                p.terminal(self, s)
+            else:
+                mine = s[mask[codes]]
+                if len(mine):
+                    p.terminal(self, mine)
 
     # ------------------------------------------------------------------ the step
     def stack(self, line: str):

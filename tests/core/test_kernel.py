@@ -14,7 +14,7 @@ from sim_server.core import terminal
 from sim_server.core.state import SlotState
 
 
-@numba.njit(cache=False)
+@numba.njit(cache=False, error_model="numpy")
 def _bearings(y, x, ours, ref):
     for i in range(y.size):
         ours[i] = np.float32(K.atan2_bearing(np.float64(y[i]), np.float64(x[i])))

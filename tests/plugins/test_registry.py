@@ -64,3 +64,37 @@ def test_a_module_without_init_plugin_or_with_unknown_hooks_is_refused(monkeypat
     monkeypatch.setitem(plugins.BUILTIN, "odd", "aamcm_test_odd")
     with pytest.raises(ConfigError, match="on_tuesday"):
         plugins.load_plugin("odd")
+
+
+def test_a_terminal_hook_hears_of_the_codes_it_asks_for_at_the_moment_the_flight_ends(monkeypatch) -> None:
+    """``terminal_codes`` narrows what a terminal hook is called for; without it a hook hears of every end,
+    landings included, with the sim clock of the physics step in which the flight ended."""
+    from sim_server.core import terminal as T
+
+    heard: dict[str, list[tuple[int, float]]] = {"all": [], "falls": []}
+
+    def module(name: str, codes):
+        mod = types.ModuleType(f"aamcm_test_{name}")
+
+        def terminal(sim, s) -> None:
+            heard[name].extend((int(sim.state.terminal[x]), sim.t) for x in s)
+
+        cfg = {"plugin_name": name, "terminal": terminal}
+        if codes is not None:
+            cfg["terminal_codes"] = codes
+        mod.init_plugin = lambda: (cfg, {})
+        monkeypatch.setitem(sys.modules, mod.__name__, mod)
+        monkeypatch.setitem(plugins.BUILTIN, name, mod.__name__)
+
+    module("all", None)
+    module("falls", (T.OUT_OF_ENERGY,))
+    cfg = task_config("T2", plugins=("battery", "all", "falls"), **{"traffic.fleet_size": 20, "traffic.window_h": 0.5,
+                                                                    "energy.initial_kwh": (5.0, 30.0)})
+    sim = Simulation(cfg)
+    while not sim.done.all():
+        sim.step()
+    ends = [(int(c), float(t)) for c, t in zip(sim.log.columns()["terminal"], sim.log.columns()["t_end"], strict=True)]
+    assert sorted(heard["all"]) == sorted(ends)
+    assert sorted(heard["falls"]) == sorted(e for e in ends if e[0] == T.OUT_OF_ENERGY)
+    assert any(c == T.DESTINATION for c, _ in ends) and heard["falls"]
+    assert any(t % cfg.decision_dt_s for _, t in heard["all"])  # some ended between two decision steps
