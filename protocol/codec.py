@@ -1,625 +1,228 @@
 """msgpack codec of the aamcm wire: ``encode(msg, sim) -> bytes`` and strict ``decode(payload) -> msg``.
 
-Every payload is one msgpack map (``use_bin_type=True``: strings are ``str``, bytes are ``bin``) with the
-envelope fields ``v`` (SCHEMA_VERSION), ``sim`` (sim id) and ``kind`` (message kind), then the fields of
-the message under their dataclass names (an Event's kind travels as ``event``). Numeric arrays travel as
-a map ``{"dtype": "<f4" | "<f8" | "<i4", "shape": [d0, ...], "data": bin}``: ``data`` holds the
-C-order little-endian elements, ``len(data) == prod(shape) * itemsize``.
+Every payload is one msgpack map (strings are ``str``, bytes are ``bin``) with the envelope fields ``v``
+(SCHEMA_VERSION), ``sim`` (sim id) and ``kind`` (message kind), then the fields of the message under their
+names in :mod:`protocol.messages` (an Event's kind travels as ``event``). Numeric arrays travel as a map
+``{"dtype": "<f4" | "<f8" | "<i4", "shape": [d0, ...], "data": bin}``: ``data`` holds the C-order
+little-endian elements, ``len(data) == prod(shape) * itemsize``.
 
-Decoding is strict and raises :class:`~protocol.validation.ProtocolError` with a reason (see
-``docs/protocol.md``); unknown fields are ignored (additions within a schema version are optional
-fields). Encoding runs the same checks on what it produced (``check=True``), so whatever ``encode``
-emits, ``decode`` accepts.
+Both directions are driven by the schema, the msgspec Structs of :mod:`protocol.messages`:
+
+- decoding is msgspec's: one pass over the payload builds the message object and checks every field's
+  type and constraints on the way, arrays are checked by :func:`_array` (called by msgspec for the array
+  fields) and each object's ``_validate`` runs as msgspec builds it. A rejection is a
+  :class:`~protocol.validation.ProtocolError` with one of the reasons of ``docs/protocol.md``: the envelope
+  decides first (``v``, then ``kind``, then ``sim``, as schema 1 always did), then the first defect msgspec
+  met. Unknown fields are ignored (additions within a schema version are optional fields).
+- encoding writes the fields in the order of schema 1 (``WIRE`` where a class declares it), converted by
+  their declared types (numbers to Python numbers, arrays to the array map of their dtype), and
+  ``check=True`` decodes what it produced, so whatever ``encode`` emits, ``decode`` accepts.
 """
 
 from __future__ import annotations
 
-import math
+import functools
 import re
+import typing
 from typing import Any
 
 import msgpack
+import msgspec
 import numpy as np
 
-from sim_server.core.features import is_obs_dim
-
 from . import keys as _keys
-from .messages import EVENT_KINDS as _EVENT_KINDS
+from . import messages as _m
 from .messages import (
-    FLIGHT_MODES,
     MESSAGE_TYPES,
-    N_ACTIONS,
-    N_REWARD_TERMS,
-    OBS_DIM,
     SCHEMA_VERSION,
-    SIM_MODES,
     Action,
     ActionBatch,
-    Clock,
-    ControlReply,
     ControlRequest,
-    ErrorReport,
-    Event,
-    Frame,
-    Outcome,
     OwnshipState,
     Reroute,
 )
-from .messages import TERMINAL_STATES as _TERMINAL_STATES
-from .validation import (
-    MAX_AIRCRAFT,
-    MAX_DEPTH,
-    MAX_ITEMS,
-    MAX_PAYLOAD,
-    MAX_STR,
-    MAX_WAYPOINTS,
-    REASONS,
-    ProtocolError,
-    check_request,
-)
+from .validation import MAX_ITEMS, MAX_PAYLOAD, MAX_STR, ProtocolError, check_request
 
 __all__ = ["decode", "decode_request", "decode_with_sim", "encode", "DTYPES"]
 
 DTYPES = ("<f4", "<f8", "<i4")
 """Array element types used on the wire."""
 
-_INT_MAX = (1 << 63) - 1
-_MISSING = object()
 _ID_RE = _keys._ID_RE
-_ID_LIST_RE = re.compile(rf"(?:{_keys.ID_PATTERN}\n)*{_keys.ID_PATTERN}")
-_FLIGHT_MODES = frozenset(FLIGHT_MODES)
-_TERMINALS = frozenset(_TERMINAL_STATES)
-_FRAME_F8 = ("lat", "lon", "alt_m", "heading_deg", "tas_mps", "gs_mps", "energy_kwh", "energy_rate_kw", "p_casualty")
-_FRAME_STR = ("flights", "types", "origins", "destinations", "targets")
-_STATE_F = ("alt_m", "heading_deg", "tas_mps", "gs_mps", "energy_kwh", "energy_rate_kw")
-
-_UNPACK_KW: dict[str, Any] = dict(
-    raw=False,
-    strict_map_key=True,
-    use_list=True,
-    max_str_len=MAX_STR,
-    max_bin_len=MAX_PAYLOAD,
-    max_array_len=MAX_ITEMS,
-    max_map_len=MAX_ITEMS,
-    max_ext_len=MAX_STR,
-)
-
-
-# ====================================================================================== field readers
-
-
-def _get(m: dict, name: str, ctx: str) -> Any:
-    v = m.get(name, _MISSING)
-    if v is _MISSING:
-        raise ProtocolError("missing_field", f"{ctx}: field {name!r} is missing", field=name)
-    return v
-
-
-def _int(m: dict, name: str, ctx: str, lo: int = 0, hi: int = _INT_MAX, optional: bool = False) -> int | None:
-    v = m.get(name, _MISSING)
-    if v is _MISSING or v is None:
-        if optional:
-            return None
-        if v is None:
-            raise ProtocolError("wrong_type", f"{ctx}: field {name!r} must be an int, not nil", field=name)
-        raise ProtocolError("missing_field", f"{ctx}: field {name!r} is missing", field=name)
-    if type(v) is not int:
-        raise ProtocolError("wrong_type", f"{ctx}: field {name!r} must be an int, not {type(v).__name__}", field=name)
-    if not lo <= v <= hi:
-        raise ProtocolError("out_of_range", f"{ctx}: field {name!r}={v} outside [{lo}, {hi}]", field=name)
-    return v
-
-
-def _num(
-    m: dict, name: str, ctx: str, lo: float | None = None, hi: float | None = None, optional: bool = False
-) -> float | None:
-    v = m.get(name, _MISSING)
-    if v is _MISSING or v is None:
-        if optional:
-            return None
-        if v is None:
-            raise ProtocolError("wrong_type", f"{ctx}: field {name!r} must be a number, not nil", field=name)
-        raise ProtocolError("missing_field", f"{ctx}: field {name!r} is missing", field=name)
-    tv = type(v)
-    if tv is not float:
-        if tv is not int:
-            raise ProtocolError("wrong_type", f"{ctx}: field {name!r} must be a number, not {tv.__name__}", field=name)
-        v = float(v)
-    if not math.isfinite(v):
-        raise ProtocolError("non_finite", f"{ctx}: field {name!r} is {v}", field=name)
-    if (lo is not None and v < lo) or (hi is not None and v > hi):
-        raise ProtocolError("out_of_range", f"{ctx}: field {name!r}={v} outside [{lo}, {hi}]", field=name)
-    return v
-
-
-def _str(
-    m: dict,
-    name: str,
-    ctx: str,
-    *,
-    ident: bool = False,
-    choices: tuple[str, ...] | frozenset[str] | None = None,
-    optional: bool = False,
-) -> str | None:
-    v = m.get(name, _MISSING)
-    if v is _MISSING or v is None:
-        if optional:
-            return None
-        if v is None:
-            raise ProtocolError("wrong_type", f"{ctx}: field {name!r} must be a string, not nil", field=name)
-        raise ProtocolError("missing_field", f"{ctx}: field {name!r} is missing", field=name)
-    if type(v) is not str:
-        raise ProtocolError("wrong_type", f"{ctx}: field {name!r} must be a string, not {type(v).__name__}", field=name)
-    if ident and _ID_RE.fullmatch(v) is None:
-        raise ProtocolError("wrong_type", f"{ctx}: field {name!r}={v!r} is not a valid id", field=name)
-    if choices is not None and v not in choices:
-        raise ProtocolError("out_of_range", f"{ctx}: field {name!r}={v!r} not one of {sorted(choices)}", field=name)
-    return v
-
-
-def _bool(m: dict, name: str, ctx: str) -> bool:
-    v = _get(m, name, ctx)
-    if type(v) is not bool:
-        raise ProtocolError("wrong_type", f"{ctx}: field {name!r} must be a bool, not {type(v).__name__}", field=name)
-    return v
-
-
-def _list(m: dict, name: str, ctx: str, maxlen: int) -> list:
-    v = _get(m, name, ctx)
-    if type(v) is not list and type(v) is not tuple:
-        raise ProtocolError("wrong_type", f"{ctx}: field {name!r} must be an array, not {type(v).__name__}", field=name)
-    if len(v) > maxlen:
-        raise ProtocolError("oversized", f"{ctx}: field {name!r} has {len(v)} items > {maxlen}", field=name)
-    return v
-
-
-def _free(v: Any, ctx: str, depth: int = 0) -> Any:
-    """Check a free-form value (Event.data, ControlRequest.args, ControlReply.data)."""
-    tv = type(v)
-    if v is None or tv is bool or tv is int or tv is str or tv is bytes:
-        return v
-    if tv is float:
-        if not math.isfinite(v):
-            raise ProtocolError("non_finite", f"{ctx} holds {v}")
-        return v
-    if depth >= MAX_DEPTH:
-        raise ProtocolError("oversized", f"{ctx} is nested deeper than {MAX_DEPTH}")
-    if tv is dict:
-        for k, x in v.items():
-            if type(k) is not str:
-                raise ProtocolError("wrong_type", f"{ctx} has a non-string key {k!r}")
-            _free(x, f"{ctx}.{k}", depth + 1)
-        return v
-    if tv is list or tv is tuple:
-        for i, x in enumerate(v):
-            _free(x, f"{ctx}[{i}]", depth + 1)
-        return v
-    raise ProtocolError("wrong_type", f"{ctx} holds a {tv.__name__}")
-
-
-def _free_map(m: dict, name: str, ctx: str) -> dict:
-    v = m.get(name, _MISSING)
-    if v is _MISSING or v is None:
-        return {}
-    if type(v) is not dict:
-        raise ProtocolError("wrong_type", f"{ctx}: field {name!r} must be a map, not {type(v).__name__}", field=name)
-    _free(v, f"{ctx}.{name}")
-    return v
-
-
 _ITEMSIZE = {d: int(d[-1]) for d in DTYPES}
-_add_reduce = np.add.reduce
+_DTYPE_OF = _m.ARRAY_DTYPES
 _isfinite = np.isfinite
+_add_reduce = np.add.reduce
 
 
-def _array(m: dict, name: str, ctx: str, dtype: str, shape: tuple[int, ...]) -> np.ndarray:
-    v = m.get(name)
-    if type(v) is dict:  # fast path: every check of the full one below, in the common case
-        sh = v.get("shape")
-        data = v.get("data")
-        if (v.get("dtype") == dtype and type(data) is bytes and type(sh) is list and len(sh) == len(shape)
-                and all(type(a) is int and a == b for a, b in zip(sh, shape, strict=True))
-                and len(data) == math.prod(shape) * _ITEMSIZE[dtype]):
-            arr = np.frombuffer(data, dtype=dtype).reshape(shape)
-            # a finite sum means every element is finite; an overflowing one is checked element by element
-            if dtype[1] != "f" or (arr.size and math.isfinite(_add_reduce(arr.reshape(-1)))) \
-                    or _isfinite(arr).all():
-                return arr
-    v = _get(m, name, ctx)
-    if type(v) is not dict:
-        raise ProtocolError(
-            "wrong_type", f"{ctx}: field {name!r} must be an array map, not {type(v).__name__}", field=name
-        )
-    dt = v.get("dtype")
-    sh = v.get("shape")
-    data = v.get("data")
+# ====================================================================================== decoding
+
+
+def _array(tp: type, obj: Any) -> np.ndarray:
+    """msgspec's hook for the array fields: the ``{dtype, shape, data}`` map as a read-only numpy array of the
+    field's element type (the row counts are checked by the message's ``_validate``)."""
+    dtype = _DTYPE_OF[tp]
+    if type(obj) is not dict:
+        raise ProtocolError("wrong_type", f"an array is a map {{dtype, shape, data}}, not {type(obj).__name__}")
+    g = obj.get
+    dt, sh, data = g("dtype"), g("shape"), g("data")
     if dt is None or sh is None or data is None:
-        raise ProtocolError("missing_field", f"{ctx}: array {name!r} needs dtype, shape and data", field=name)
+        raise ProtocolError("missing_field", "an array needs dtype, shape and data")
     if dt != dtype:
-        raise ProtocolError("wrong_type", f"{ctx}: array {name!r} has dtype {dt!r}, expected {dtype!r}", field=name)
-    if type(sh) is not list and type(sh) is not tuple or len(sh) != len(shape):
-        raise ProtocolError("wrong_type", f"{ctx}: array {name!r} shape {sh!r}, expected {list(shape)}", field=name)
-    for a, b in zip(sh, shape, strict=True):
-        if type(a) is not int or a != b:
-            raise ProtocolError("wrong_type", f"{ctx}: array {name!r} shape {sh!r}, expected {list(shape)}", field=name)
+        raise ProtocolError("wrong_type", f"array dtype {dt!r}, expected {dtype!r}")
+    if type(sh) is not list:
+        raise ProtocolError("wrong_type", f"array shape {sh!r} is not a list of sizes")
+    size = _ITEMSIZE[dtype]
+    for d in sh:
+        if type(d) is not int or d < 0:
+            raise ProtocolError("wrong_type", f"array shape {sh!r} is not a list of sizes")
+        size *= d
     if type(data) is not bytes:
-        raise ProtocolError(
-            "wrong_type", f"{ctx}: array {name!r} data must be bin, not {type(data).__name__}", field=name
-        )
-    size = math.prod(shape)
-    if len(data) != size * int(dtype[-1]):
-        raise ProtocolError(
-            "wrong_type", f"{ctx}: array {name!r} has {len(data)} bytes for shape {list(shape)} {dtype}", field=name
-        )
-    arr = np.frombuffer(data, dtype=dtype).reshape(shape)
-    if dtype[1] == "f" and not np.isfinite(arr).all():
-        raise ProtocolError("non_finite", f"{ctx}: array {name!r} holds NaN or inf", field=name)
-    return arr
+        raise ProtocolError("wrong_type", f"array data must be bin, not {type(data).__name__}")
+    if len(data) != size:
+        raise ProtocolError("wrong_type", f"array has {len(data)} bytes for shape {sh} {dtype}")
+    arr = np.frombuffer(data, dtype=dtype)
+    # a finite sum means every element is finite; an overflowing one is checked element by element
+    if dtype != "<i4" and size and not _isfinite(_add_reduce(arr)) and not _isfinite(arr).all():
+        raise ProtocolError("non_finite", "array holds NaN or inf")
+    return arr.reshape(sh) if len(sh) != 1 else arr
 
 
-def _obs_width(m: dict, name: str, lead: int) -> int:
-    """The observation width that array ``name`` declares when it is one a scenario can have (41 + 3 per
-    vertiport: 128 on nyc), else OBS_DIM, whose shape check then names the mismatch."""
-    v = m.get(name)
-    if type(v) is dict:
-        sh = v.get("shape")
-        if (type(sh) is list or type(sh) is tuple) and len(sh) == lead + 1:
-            d = sh[-1]
-            if type(d) is int and d != OBS_DIM and is_obs_dim(d):
-                return d
-    return OBS_DIM
+class _NoKind(_m.Message, tag="\0"):
+    """Never on the wire: makes a decoder of one expected class a tagged union, in which ``kind`` is required."""
 
 
-def _obs_shape(a: Any, lead: tuple[int, ...]) -> tuple[int, ...]:
-    """The shape an outgoing observation array must have: ``lead`` + its own width if a scenario can have it."""
-    sh = np.shape(a)
-    d = sh[-1] if len(sh) == len(lead) + 1 and sh[-1] != OBS_DIM and is_obs_dim(sh[-1]) else OBS_DIM
-    return (*lead, d)
+@functools.lru_cache(maxsize=64)
+def _decoder(expect: Any) -> msgspec.msgpack.Decoder:
+    """The msgspec decoder of the message class(es) ``expect`` (a class, a tuple of them, or None: any)."""
+    classes = tuple(MESSAGE_TYPES.values()) if expect is None else (expect if isinstance(expect, tuple) else (expect,))
+    if len(classes) == 1:
+        classes = (*classes, _NoKind)
+    return msgspec.msgpack.Decoder(typing.Union[classes], dec_hook=_array)
 
 
-def _latlon_pairs(v: Any, ctx: str, name: str) -> list[tuple[float, float]]:
-    if type(v) is not list and type(v) is not tuple:
-        raise ProtocolError("wrong_type", f"{ctx}: {name} must be an array of [lat, lon]", field=name)
-    if len(v) > MAX_WAYPOINTS:
-        raise ProtocolError("oversized", f"{ctx}: {name} has {len(v)} waypoints > {MAX_WAYPOINTS}", field=name)
-    out = []
-    for i, p in enumerate(v):
-        if (type(p) is not list and type(p) is not tuple) or len(p) != 2:
-            raise ProtocolError("wrong_type", f"{ctx}: {name}[{i}] must be [lat, lon]", field=name)
-        la, lo = p
-        if type(la) is not float:
-            if type(la) is not int:
-                raise ProtocolError("wrong_type", f"{ctx}: {name}[{i}] lat must be a number", field=name)
-            la = float(la)
-        if type(lo) is not float:
-            if type(lo) is not int:
-                raise ProtocolError("wrong_type", f"{ctx}: {name}[{i}] lon must be a number", field=name)
-            lo = float(lo)
-        if not (math.isfinite(la) and math.isfinite(lo)):
-            raise ProtocolError("non_finite", f"{ctx}: {name}[{i}] is ({la}, {lo})", field=name)
-        if not (-90.0 <= la <= 90.0 and -180.0 <= lo <= 180.0):
-            raise ProtocolError("out_of_range", f"{ctx}: {name}[{i}] ({la}, {lo}) is not a WGS84 point", field=name)
-        out.append((la, lo))
-    return out
+class _Envelope(msgspec.Struct):
+    """What a rejection looks at first: the envelope fields, whatever their types (the body is skipped)."""
+
+    v: Any = msgspec.UNSET
+    kind: Any = msgspec.UNSET
+    sim: Any = msgspec.UNSET
 
 
-def _check_ranges(arr: np.ndarray, lo: float, hi: float, ctx: str, name: str) -> None:
-    if arr.size and not (np.minimum.reduce(arr, axis=None) >= lo and np.maximum.reduce(arr, axis=None) <= hi):
-        raise ProtocolError("out_of_range", f"{ctx}: {name} outside [{lo}, {hi}]", field=name)
+_peek = msgspec.msgpack.Decoder(_Envelope)
 
 
-# ====================================================================================== decoders
+def _expected_names(expect: Any) -> str:
+    names = (expect,) if not isinstance(expect, tuple) else expect
+    return "|".join(getattr(x, "KIND", str(x)) for x in names)
 
 
-_STATE_FLOATS = ("t", "lat", "lon", "p_casualty", *_STATE_F)
-_STATE_STRS = ("flight", "type", "origin", "destination", "target")
+def _envelope_error(env: _Envelope, expect: Any, sim: str | None) -> ProtocolError | None:
+    """The envelope's defect, in the order schema 1 checks it: ``v``, then ``kind``, then ``sim``."""
+    v = env.v
+    if v is msgspec.UNSET:
+        return ProtocolError("missing_field", "envelope field 'v' (schema version) is missing", field="v")
+    if type(v) is not int:
+        return ProtocolError("wrong_type", f"schema version must be an int, not {type(v).__name__}", field="v")
+    if v != SCHEMA_VERSION:
+        return ProtocolError("schema_version", f"schema version {v}, this side speaks {SCHEMA_VERSION}", field="v")
+    kind = env.kind
+    if kind is msgspec.UNSET:
+        return ProtocolError("missing_field", "envelope: field 'kind' is missing", field="kind")
+    if type(kind) is not str:
+        return ProtocolError("wrong_type", f"envelope: field 'kind' must be a string, not {type(kind).__name__}",
+                             field="kind")
+    cls = MESSAGE_TYPES.get(kind)
+    if cls is None:
+        return ProtocolError("wrong_kind", f"unknown message kind {kind!r}", field="kind")
+    if expect is not None and not (cls is expect or (isinstance(expect, tuple) and cls in expect)):
+        return ProtocolError("wrong_kind", f"got a {kind!r} message, expected {_expected_names(expect)}",
+                             field="kind")
+    s = env.sim
+    if s is msgspec.UNSET:
+        return ProtocolError("missing_field", "envelope: field 'sim' is missing", field="sim")
+    if type(s) is not str or _ID_RE.fullmatch(s) is None:
+        return ProtocolError("wrong_type", f"envelope: field 'sim'={s!r} is not a valid id", field="sim")
+    if sim is not None and s != sim:
+        return ProtocolError("wrong_sim", f"message for sim {s!r}, this is sim {sim!r}", field="sim")
+    return None
 
 
-def _dec_state_fast(m: dict) -> OwnshipState | None:
-    """The common case of :func:`_dec_state` (every field present with its exact type, floats as floats),
-    checked in one pass; None whenever anything is unusual, and the full decoder then finds the reason."""
-    g = m.get
-    acid, step, mode, owner, route = g("acid"), g("step"), g("mode"), g("owner"), g("route")
-    if type(acid) is not str or _ID_RE.fullmatch(acid) is None or type(step) is not int or not 0 <= step <= _INT_MAX:
-        return None
-    if type(mode) is not str or mode not in _FLIGHT_MODES:
-        return None
-    if owner is not None and (type(owner) is not str or _ID_RE.fullmatch(owner) is None):
-        return None
-    strs = [g(k) for k in _STATE_STRS]
-    nums = [g(k) for k in _STATE_FLOATS]
-    for v in strs:
-        if type(v) is not str:
-            return None
-    for v in nums:
-        if type(v) is not float:
-            return None
-    if not math.isfinite(sum(nums)):  # finite sum: every term finite
-        return None
-    t, lat, lon, pc = nums[0], nums[1], nums[2], nums[3]
-    if not (t >= 0.0 and -90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0 and 0.0 <= pc <= 1.0):
-        return None
-    if type(route) is not list or len(route) > MAX_WAYPOINTS:
-        return None
-    for p in route:
-        if type(p) is not list or len(p) != 2 or type(p[0]) is not float or type(p[1]) is not float:
-            return None
-    if route:
-        a = np.array(route)
-        if not (np.isfinite(a).all() and np.abs(a[:, 0]).max() <= 90.0 and np.abs(a[:, 1]).max() <= 180.0):
-            return None
+_PATH = re.compile(r" - at `([^`]*)`$")
+_FIELD = re.compile(r"\$\.([A-Za-z_]+)")
+
+
+def _body_error(e: msgspec.ValidationError) -> ProtocolError:
+    """The reason of the first defect msgspec met in the body (our own checks raise ProtocolError)."""
+    cause = e.__cause__
+    text = str(e)
+    m = _PATH.search(text)
+    where = m.group(1) if m else "$"
+    fm = _FIELD.match(where)
+    field = fm.group(1) if fm else None
+    if isinstance(cause, ProtocolError):
+        detail = f"{cause.detail} (at {where})" if m else cause.detail
+        return ProtocolError(cause.reason, detail, field=cause.field or field)
+    what = text[: m.start()] if m else text
+    if what.startswith("Object missing required field"):
+        reason = "missing_field"
+        fm = re.search(r"`([^`]*)`", what)
+        field = fm.group(1) if fm else field
+    elif "of length <=" in what:
+        reason = "oversized"
+    elif what.startswith("Invalid enum value") or re.match(r"Expected `(int|float)[^`]*` [<>]=", what):
+        reason = "out_of_range"
+    else:  # Expected `T`, got `U`; str not matching the id pattern; [lat, lon] of the wrong length; ...
+        reason = "wrong_type"
+    return ProtocolError(reason, f"{what} (at {where})", field=field)
+
+
+_UNPACK_LIMITS: dict[str, Any] = dict(raw=False, strict_map_key=True, max_str_len=MAX_STR, max_bin_len=MAX_PAYLOAD,
+                                      max_array_len=MAX_ITEMS, max_map_len=MAX_ITEMS, max_ext_len=MAX_STR)
+
+
+def _bytes_error(payload: bytes) -> ProtocolError | None:
+    """What is wrong with the bytes themselves, decided first as schema 1 did: not one well-formed msgpack
+    value (``garbage``), a string, array or map beyond the limits anywhere (``oversized``), a non-string
+    map key (``wrong_type``). Only a rejected payload is looked at this way."""
     try:
-        obs = _array(m, "obs", "state", "<f4", (_obs_width(m, "obs", 0),))
-    except ProtocolError:
-        return None
-    alt, hdg, tas, gs, e, er = nums[4:]
-    return OwnshipState(acid=acid, flight=strs[0], step=step, t=t, obs=obs, lat=lat, lon=lon, alt_m=alt,
-                        heading_deg=hdg, tas_mps=tas, gs_mps=gs, energy_kwh=e, energy_rate_kw=er, p_casualty=pc,
-                        type=strs[1], origin=strs[2], destination=strs[3], target=strs[4], mode=mode,
-                        route=[(p[0], p[1]) for p in route], owner=owner)
+        msgpack.unpackb(payload, **_UNPACK_LIMITS)
+    except msgpack.ExtraData:
+        return ProtocolError("garbage", "extra bytes after the msgpack value")
+    except (msgpack.FormatError, msgpack.StackError) as e:
+        return ProtocolError("garbage", f"not msgpack ({e})")
+    except ValueError as e:  # truncated, limits exceeded, bad utf-8, non-str map keys
+        text = str(e)
+        if "exceeds max" in text:
+            return ProtocolError("oversized", text)
+        if "map key" in text:
+            return ProtocolError("wrong_type", text)
+        return ProtocolError("garbage", f"not msgpack ({text})")
+    except Exception as e:  # unhashable keys and anything else the unpacker may raise
+        return ProtocolError("garbage", f"not msgpack ({type(e).__name__}: {e})")
+    return None
 
 
-def _dec_state(m: dict) -> OwnshipState:
-    fast = _dec_state_fast(m)
-    if fast is not None:
-        return fast
-    c = "state"
-    acid = _str(m, "acid", c, ident=True)
-    obs = _array(m, "obs", c, "<f4", (_obs_width(m, "obs", 0),))
-    f = {k: _num(m, k, c) for k in _STATE_F}
-    route = _latlon_pairs(_get(m, "route", c), c, "route")
-    return OwnshipState(
-        acid=acid,
-        flight=_str(m, "flight", c),
-        step=_int(m, "step", c),
-        t=_num(m, "t", c, lo=0.0),
-        obs=obs,
-        lat=_num(m, "lat", c, -90.0, 90.0),
-        lon=_num(m, "lon", c, -180.0, 180.0),
-        p_casualty=_num(m, "p_casualty", c, 0.0, 1.0),
-        type=_str(m, "type", c),
-        origin=_str(m, "origin", c),
-        destination=_str(m, "destination", c),
-        target=_str(m, "target", c),
-        mode=_str(m, "mode", c, choices=_FLIGHT_MODES),
-        route=route,
-        owner=_str(m, "owner", c, ident=True, optional=True),
-        **f,
-    )
+def _unpack_error(payload: bytes, e: Exception, expect: Any, sim: str | None) -> ProtocolError:
+    err = _bytes_error(payload)
+    if err is not None:
+        return err
+    try:
+        env = _peek.decode(payload)
+    except msgspec.ValidationError as pe:  # not a map, or a map with a non-string key
+        return ProtocolError("wrong_type", f"a message is a msgpack map with string keys ({pe})")
+    except Exception:  # malformed bytes
+        env = None
+    if env is not None:
+        err = _envelope_error(env, expect, sim)
+        if err is not None:
+            return err
+    if isinstance(e, msgspec.ValidationError):
+        return _body_error(e)
+    return ProtocolError("garbage", f"not msgpack ({e})")
 
 
-def _str_list(m: dict, name: str, ctx: str, n: int) -> list[str]:
-    v = _list(m, name, ctx, MAX_AIRCRAFT)
-    if len(v) != n:
-        raise ProtocolError("wrong_type", f"{ctx}: {name} has {len(v)} items, acids has {n}", field=name)
-    for x in v:
-        if type(x) is not str:
-            raise ProtocolError("wrong_type", f"{ctx}: {name} items must be strings", field=name)
-    return v if type(v) is list else list(v)
-
-
-def _acid_list(m: dict, c: str) -> list:
-    """The ``acids`` column of a frame or an outcome: valid, unique aircraft ids."""
-    acids = _list(m, "acids", c, MAX_AIRCRAFT)
-    if acids:
-        try:
-            ok = _ID_LIST_RE.fullmatch("\n".join(acids)) is not None
-        except TypeError:
-            raise ProtocolError("wrong_type", f"{c}: acids must be strings", field="acids") from None
-        if not ok:
-            raise ProtocolError("wrong_type", f"{c}: acids holds an invalid id", field="acids")
-        if len(set(acids)) != len(acids):
-            raise ProtocolError("out_of_range", f"{c}: acids are not unique", field="acids")
-    return acids
-
-
-def _dec_frame(m: dict) -> Frame:
-    c = "frame"
-    acids = _acid_list(m, c)
-    n = len(acids)
-    cols = {k: _array(m, k, c, "<f8", (n,)) for k in _FRAME_F8}
-    _check_ranges(cols["lat"], -90.0, 90.0, c, "lat")
-    _check_ranges(cols["lon"], -180.0, 180.0, c, "lon")
-    _check_ranges(cols["p_casualty"], 0.0, 1.0, c, "p_casualty")
-    strs = {k: _str_list(m, k, c, n) for k in _FRAME_STR}
-    modes = _str_list(m, "modes", c, n)
-    if not _FLIGHT_MODES.issuperset(modes):
-        raise ProtocolError("out_of_range", f"{c}: modes must be in {FLIGHT_MODES}", field="modes")
-    rl = m.get("route_len")
-    rp = m.get("route_latlon")
-    route_len = route_latlon = None
-    if (rl is None) != (rp is None):
-        raise ProtocolError("missing_field", f"{c}: route_len and route_latlon go together", field="route_len")
-    if rl is not None:
-        route_len = _array(m, "route_len", c, "<i4", (n,))
-        if n and route_len.min() < 0:
-            raise ProtocolError("out_of_range", f"{c}: route_len holds a negative count", field="route_len")
-        total = int(route_len.sum(dtype=np.int64))
-        if n and route_len.max() > MAX_WAYPOINTS:
-            raise ProtocolError("oversized", f"{c}: a route has more than {MAX_WAYPOINTS} waypoints", field="route_len")
-        route_latlon = _array(m, "route_latlon", c, "<f8", (total, 2))
-        if total:
-            _check_ranges(route_latlon[:, 0], -90.0, 90.0, c, "route_latlon lat")
-            _check_ranges(route_latlon[:, 1], -180.0, 180.0, c, "route_latlon lon")
-    owners = None
-    if m.get("owners") is not None:
-        owners = _str_list(m, "owners", c, n)
-        for o in owners:
-            if o and _ID_RE.fullmatch(o) is None:
-                raise ProtocolError("wrong_type", f"{c}: owners holds an invalid host id {o!r}", field="owners")
-    return Frame(
-        step=_int(m, "step", c),
-        t=_num(m, "t", c, lo=0.0),
-        acids=acids if type(acids) is list else list(acids),
-        obs=_array(m, "obs", c, "<f4", (n, _obs_width(m, "obs", 1))),
-        modes=modes,
-        route_len=route_len,
-        route_latlon=route_latlon,
-        owners=owners,
-        episode=_int(m, "episode", c, optional=True),
-        **cols,
-        **strs,
-    )
-
-
-def _dec_outcome(m: dict) -> Outcome:
-    c = "outcome"
-    acids = _acid_list(m, c)
-    n = len(acids)
-    flights = _str_list(m, "flights", c, n)
-    terminals = _str_list(m, "terminals", c, n)
-    ended = 0
-    for x in terminals:
-        if x:
-            if x not in _TERMINALS:
-                raise ProtocolError("out_of_range", f"{c}: terminal state {x!r} not one of {sorted(_TERMINALS)}",
-                                    field="terminals")
-            ended += 1
-    return Outcome(
-        step=_int(m, "step", c),
-        t=_num(m, "t", c, lo=0.0),
-        episode=_int(m, "episode", c),
-        acids=acids if type(acids) is list else list(acids),
-        flights=flights,
-        reward=_array(m, "reward", c, "<f8", (n,)),
-        terms=_array(m, "terms", c, "<f8", (n, N_REWARD_TERMS)),
-        terminals=terminals,
-        final_obs=_array(m, "final_obs", c, "<f4", (ended, _obs_width(m, "final_obs", 1))),
-        done=_bool(m, "done", c),
-    )
-
-
-def _dec_reroute(v: Any, ctx: str) -> Reroute | None:
-    if v is None:
-        return None
-    if type(v) is not dict:
-        raise ProtocolError("wrong_type", f"{ctx}: reroute must be a map or nil", field="reroute")
-    vp = _str(v, "vertiport", f"{ctx}.reroute")
-    w = v.get("waypoints")
-    wps = _latlon_pairs([] if w is None else w, f"{ctx}.reroute", "waypoints")
-    return Reroute(vertiport=vp, waypoints=wps)
-
-
-def _dec_action_body(m: dict, ctx: str, step: int, host: str, t: float | None) -> Action:
-    a = m.get("action")
-    if a is not None:
-        if type(a) is not int:
-            raise ProtocolError(
-                "wrong_type", f"{ctx}: action must be an int or nil, not {type(a).__name__}", field="action"
-            )
-        if not 0 <= a < N_ACTIONS:
-            raise ProtocolError("out_of_range", f"{ctx}: action {a} outside 0..{N_ACTIONS - 1}", field="action")
-    return Action(
-        acid=_str(m, "acid", ctx, ident=True),
-        step=step,
-        action=a,
-        reroute=_dec_reroute(m.get("reroute"), ctx),
-        host=host,
-        t=t,
-    )
-
-
-def _dec_action(m: dict) -> Action:
-    c = "action"
-    return _dec_action_body(
-        m, c, _int(m, "step", c), _str(m, "host", c, ident=True), _num(m, "t", c, lo=0.0, optional=True)
-    )
-
-
-def _dec_actions(m: dict) -> ActionBatch:
-    c = "actions"
-    step = _int(m, "step", c)
-    host = _str(m, "host", c, ident=True)
-    t = _num(m, "t", c, lo=0.0, optional=True)
-    items = _list(m, "actions", c, MAX_AIRCRAFT)
-    out = []
-    append = out.append
-    match = _ID_RE.fullmatch
-    for i, x in enumerate(items):
-        if type(x) is not dict:
-            raise ProtocolError("wrong_type", f"{c}: actions[{i}] must be a map", field="actions")
-        # fast path: a plain discrete action (the common case); anything else takes the checked path
-        acid = x.get("acid")
-        a = x.get("action")
-        if (
-            type(acid) is str
-            and x.get("reroute") is None
-            and (a is None or (type(a) is int and 0 <= a < N_ACTIONS))
-            and match(acid) is not None
-        ):
-            append(Action(acid, step, a, None, host, t))
-        else:
-            append(_dec_action_body(x, f"{c}[{i}]", step, host, t))
-    return ActionBatch(host=host, step=step, actions=out, t=t)
-
-
-def _dec_event(m: dict) -> Event:
-    c = "event"
-    return Event(
-        kind=_str(m, "event", c, choices=_EVENT_KINDS),
-        step=_int(m, "step", c),
-        t=_num(m, "t", c, lo=0.0),
-        acid=_str(m, "acid", c, ident=True, optional=True),
-        data=_free_map(m, "data", c),
-    )
-
-
-def _dec_clock(m: dict) -> Clock:
-    c = "clock"
-    return Clock(
-        step=_int(m, "step", c),
-        t=_num(m, "t", c, lo=0.0),
-        mode=_str(m, "mode", c, choices=SIM_MODES),
-        paused=_bool(m, "paused", c),
-        airborne=_int(m, "airborne", c),
-        wall_time=_num(m, "wall_time", c, lo=0.0),
-    )
-
-
-def _dec_request(m: dict) -> ControlRequest:
-    c = "ctl_request"
-    return ControlRequest(verb=_str(m, "verb", c, ident=True), args=_free_map(m, "args", c))
-
-
-def _dec_reply(m: dict) -> ControlReply:
-    c = "ctl_reply"
-    return ControlReply(
-        ok=_bool(m, "ok", c),
-        error=_str(m, "error", c, optional=True),
-        data=_free_map(m, "data", c),
-        step=_int(m, "step", c, optional=True),
-        t=_num(m, "t", c, lo=0.0, optional=True),
-    )
-
-
-def _dec_error(m: dict) -> ErrorReport:
-    c = "error"
-    return ErrorReport(
-        reason=_str(m, "reason", c, choices=REASONS),
-        key=_str(m, "key", c),
-        count=_int(m, "count", c),
-        detail=_str(m, "detail", c, optional=True) or "",
-        step=_int(m, "step", c, optional=True),
-        t=_num(m, "t", c, lo=0.0, optional=True),
-    )
-
-
-_DECODERS = {
-    "state": _dec_state,
-    "frame": _dec_frame,
-    "action": _dec_action,
-    "actions": _dec_actions,
-    "event": _dec_event,
-    "clock": _dec_clock,
-    "ctl_request": _dec_request,
-    "ctl_reply": _dec_reply,
-    "error": _dec_error,
-    "outcome": _dec_outcome,
-}
-assert set(_DECODERS) == set(MESSAGE_TYPES)
-
-
-def _unpack(payload: Any, max_payload: int) -> Any:
+def _decode(payload: Any, expect: Any, sim: str | None, max_payload: int) -> Any:
     if isinstance(payload, memoryview | bytearray):
         payload = bytes(payload)
     elif not isinstance(payload, bytes):
@@ -628,47 +231,24 @@ def _unpack(payload: Any, max_payload: int) -> Any:
         raise ProtocolError("oversized", f"payload of {len(payload)} bytes > {max_payload}")
     if not payload:
         raise ProtocolError("garbage", "empty payload")
+    flag = _m._decoding
+    flag.on = True
     try:
-        return msgpack.unpackb(payload, **_UNPACK_KW)
-    except msgpack.ExtraData:
-        raise ProtocolError("garbage", "extra bytes after the msgpack value") from None
-    except (msgpack.FormatError, msgpack.StackError) as e:
+        msg = _decoder(expect).decode(payload)
+    except (msgspec.ValidationError, msgspec.DecodeError) as e:
+        raise _unpack_error(payload, e, expect, sim) from None
+    except (ValueError, RecursionError) as e:  # nested deeper than msgspec's recursion limit
         raise ProtocolError("garbage", f"not msgpack ({e})") from None
-    except ValueError as e:  # truncated, limits exceeded, bad utf-8, non-str map keys
-        text = str(e)
-        if "exceeds max" in text:
-            raise ProtocolError("oversized", text) from None
-        if "map key" in text:
-            raise ProtocolError("wrong_type", text) from None
-        raise ProtocolError("garbage", f"not msgpack ({text})") from None
-    except Exception as e:  # unhashable keys and anything else the unpacker may raise
-        raise ProtocolError("garbage", f"not msgpack ({type(e).__name__}: {e})") from None
-
-
-def _decode_obj(obj: Any, expect: Any, sim: str | None) -> tuple[str, Any]:
-    if type(obj) is not dict:
-        raise ProtocolError("wrong_type", f"a message is a msgpack map, not {type(obj).__name__}")
-    v = obj.get("v", _MISSING)
-    if v is _MISSING:
-        raise ProtocolError("missing_field", "envelope field 'v' (schema version) is missing", field="v")
-    if type(v) is not int:
-        raise ProtocolError("wrong_type", f"schema version must be an int, not {type(v).__name__}", field="v")
-    if v != SCHEMA_VERSION:
-        raise ProtocolError("schema_version", f"schema version {v}, this side speaks {SCHEMA_VERSION}", field="v")
-    kind = _str(obj, "kind", "envelope")
-    dec = _DECODERS.get(kind)
-    if dec is None:
-        raise ProtocolError("wrong_kind", f"unknown message kind {kind!r}", field="kind")
-    if expect is not None:
-        cls = MESSAGE_TYPES[kind]
-        if not (cls is expect or (isinstance(expect, tuple) and cls in expect)):
-            names = (expect,) if not isinstance(expect, tuple) else expect
-            want = "|".join(getattr(x, "KIND", str(x)) for x in names)
-            raise ProtocolError("wrong_kind", f"got a {kind!r} message, expected {want}", field="kind")
-    msim = _str(obj, "sim", "envelope", ident=True)
-    if sim is not None and msim != sim:
-        raise ProtocolError("wrong_sim", f"message for sim {msim!r}, this is sim {sim!r}", field="sim")
-    return msim, dec(obj)
+    finally:
+        flag.on = False
+    msim = msg.sim
+    if msg.v is msgspec.UNSET or msg.v != SCHEMA_VERSION or msim is msgspec.UNSET or (
+            sim is not None and msim != sim) or _ID_RE.fullmatch(msim) is None:
+        err = _envelope_error(_Envelope(msg.v, msg.KIND, msim), expect, sim)
+        if err is not None:
+            raise err
+    msg.v = msg.sim = msgspec.UNSET  # the envelope is the payload's, not the message's (equal to one built here)
+    return msim, msg
 
 
 def _ident_of(msg: Any) -> str | None:
@@ -709,7 +289,7 @@ def decode_with_sim(
     max_payload: int = MAX_PAYLOAD,
 ) -> tuple[str, Any]:
     """Like :func:`decode`, returning ``(sim id, message)``."""
-    msim, msg = _decode_obj(_unpack(payload, max_payload), expect, sim)
+    msim, msg = _decode(payload, expect, sim, max_payload)
     if key is not None:
         _check_key(key, msim, msg, prefix)
     return msim, msg
@@ -729,9 +309,12 @@ def decode(
     ``expect``: the message class (or classes) acceptable here, else ``wrong_kind``. ``sim``: the sim
     id this receiver serves, else ``wrong_sim``. ``key``: the key expression the payload arrived on; when
     given, the message must belong there (kind, sim, aircraft/host/verb), else ``wrong_kind`` /
-    ``wrong_sim``. Decoded arrays are read-only views on ``payload``.
+    ``wrong_sim``. Decoded arrays are read-only.
     """
-    return decode_with_sim(payload, expect, sim=sim, key=key, prefix=prefix, max_payload=max_payload)[1]
+    msim, msg = _decode(payload, expect, sim, max_payload)
+    if key is not None:
+        _check_key(key, msim, msg, prefix)
+    return msg
 
 
 def decode_request(
@@ -759,40 +342,49 @@ def decode_request(
     return req
 
 
-# ====================================================================================== encoders
+# ====================================================================================== encoding
 
 
 def _fnum(x: Any, name: str) -> float:
+    if type(x) is float:
+        return x
     if isinstance(x, bool) or not isinstance(x, (float, int, np.floating, np.integer)):
         raise ProtocolError("wrong_type", f"{name} must be a number, not {type(x).__name__}", field=name)
     return float(x)
 
 
-def _fnum_opt(x: Any, name: str) -> float | None:
-    return None if x is None else _fnum(x, name)
-
-
 def _iint(x: Any, name: str) -> int:
+    if type(x) is int:
+        return x
     if isinstance(x, bool) or not isinstance(x, (int, np.integer)):
         raise ProtocolError("wrong_type", f"{name} must be an int, not {type(x).__name__}", field=name)
     return int(x)
 
 
-def _iint_opt(x: Any, name: str) -> int | None:
-    return None if x is None else _iint(x, name)
+def _bool(x: Any, name: str) -> Any:
+    return bool(x) if isinstance(x, (bool, np.bool_)) else x
 
 
-def _arr_out(a: Any, dtype: str, shape: tuple[int, ...], name: str) -> dict:
-    try:
-        arr = np.ascontiguousarray(a, dtype=dtype)
-    except (TypeError, ValueError) as e:
-        raise ProtocolError("wrong_type", f"{name}: {e}", field=name) from None
-    if arr.shape != shape:
-        raise ProtocolError("wrong_type", f"{name} has shape {arr.shape}, expected {shape}", field=name)
-    return {"dtype": dtype, "shape": list(shape), "data": arr.tobytes()}
+def _same(x: Any, name: str) -> Any:
+    return x
 
 
-def _pairs_out(v: Any, name: str) -> list:
+def _list(x: Any, name: str) -> list:
+    return x if type(x) is list else list(x)
+
+
+def _array_of(dtype: str):
+    def conv(a: Any, name: str) -> dict:
+        try:
+            arr = np.ascontiguousarray(a, dtype=dtype)
+        except (TypeError, ValueError) as e:
+            raise ProtocolError("wrong_type", f"{name}: {e}", field=name) from None
+        return {"dtype": dtype, "shape": list(arr.shape), "data": arr.tobytes()}
+
+    return conv
+
+
+def _pairs(v: Any, name: str) -> list:
     if isinstance(v, np.ndarray):
         v = v.tolist()
     try:
@@ -801,179 +393,18 @@ def _pairs_out(v: Any, name: str) -> list:
         raise ProtocolError("wrong_type", f"{name} must be a list of (lat, lon)", field=name) from None
 
 
-def _enc_state(s: OwnshipState) -> dict:
-    d = {
-        "acid": s.acid,
-        "flight": s.flight,
-        "step": _iint(s.step, "step"),
-        "t": _fnum(s.t, "t"),
-        "obs": _arr_out(s.obs, "<f4", _obs_shape(s.obs, ()), "obs"),
-        "lat": _fnum(s.lat, "lat"),
-        "lon": _fnum(s.lon, "lon"),
-        "p_casualty": _fnum(s.p_casualty, "p_casualty"),
-        "type": s.type,
-        "origin": s.origin,
-        "destination": s.destination,
-        "target": s.target,
-        "mode": s.mode,
-        "route": _pairs_out(s.route, "route"),
-    }
-    if s.owner is not None:
-        d["owner"] = s.owner
-    for k in _STATE_F:
-        d[k] = _fnum(getattr(s, k), k)
-    return d
-
-
-def _enc_frame(f: Frame) -> dict:
-    n = len(f.acids)
-    d: dict[str, Any] = {
-        "step": _iint(f.step, "step"),
-        "t": _fnum(f.t, "t"),
-        "acids": list(f.acids),
-        "obs": _arr_out(f.obs, "<f4", _obs_shape(f.obs, (n,)), "obs"),
-        "modes": list(f.modes),
-    }
-    for k in _FRAME_F8:
-        d[k] = _arr_out(getattr(f, k), "<f8", (n,), k)
-    for k in _FRAME_STR:
-        d[k] = list(getattr(f, k))
-    if f.route_len is not None or f.route_latlon is not None:
-        if f.route_len is None or f.route_latlon is None:
-            raise ProtocolError("missing_field", "frame: route_len and route_latlon go together", field="route_len")
-        rl = _arr_out(f.route_len, "<i4", (n,), "route_len")
-        total = int(np.asarray(f.route_len, dtype=np.int64).sum())
-        d["route_len"] = rl
-        d["route_latlon"] = _arr_out(f.route_latlon, "<f8", (total, 2), "route_latlon")
-    if f.owners is not None:
-        d["owners"] = list(f.owners)
-    if f.episode is not None:
-        d["episode"] = _iint(f.episode, "episode")
-    return d
-
-
-def _enc_outcome(o: Outcome) -> dict:
-    n = len(o.acids)
-    ended = sum(1 for x in o.terminals if x)
-    return {
-        "step": _iint(o.step, "step"),
-        "t": _fnum(o.t, "t"),
-        "episode": _iint(o.episode, "episode"),
-        "acids": list(o.acids),
-        "flights": list(o.flights),
-        "reward": _arr_out(o.reward, "<f8", (n,), "reward"),
-        "terms": _arr_out(o.terms, "<f8", (n, N_REWARD_TERMS), "terms"),
-        "terminals": list(o.terminals),
-        "final_obs": _arr_out(o.final_obs, "<f4", _obs_shape(o.final_obs, (ended,)), "final_obs"),
-        "done": bool(o.done) if isinstance(o.done, (bool, np.bool_)) else o.done,
-    }
-
-
-def _enc_reroute(r: Reroute | None) -> dict | None:
-    if r is None:
-        return None
+def _reroute(r: Any, name: str) -> dict:
     if not isinstance(r, Reroute):
         raise ProtocolError("wrong_type", f"reroute must be a Reroute, not {type(r).__name__}", field="reroute")
-    return {"vertiport": r.vertiport, "waypoints": _pairs_out(r.waypoints, "waypoints")}
+    return {"vertiport": r.vertiport, "waypoints": _pairs(r.waypoints or [], "waypoints")}
 
 
-def _enc_action(a: Action) -> dict:
-    return {
-        "acid": a.acid,
-        "step": _iint(a.step, "step"),
-        "t": _fnum_opt(a.t, "t"),
-        "action": _iint_opt(a.action, "action"),
-        "reroute": _enc_reroute(a.reroute),
-        "host": a.host,
-    }
-
-
-def _enc_actions(b: ActionBatch) -> dict:
-    step = _iint(b.step, "step")
-    items = []
-    append = items.append
-    host = b.host
-    for a in b.actions:
-        # fast path: a plain discrete action (or none) of this batch's step and host
-        if type(a) is Action and a.reroute is None and a.step == step and (not a.host or a.host == host):
-            v = a.action
-            if v is None or type(v) is int:
-                append({"acid": a.acid, "action": v, "reroute": None})
-                continue
-        if not isinstance(a, Action):
-            raise ProtocolError("wrong_type", f"actions items must be Action, not {type(a).__name__}", field="actions")
-        if a.step != step:
-            raise ProtocolError(
-                "wrong_type", f"action for {a.acid} has step {a.step}, batch step {step}", field="actions"
-            )
-        if a.host and a.host != b.host:
-            raise ProtocolError(
-                "wrong_type", f"action for {a.acid} has host {a.host!r}, batch host {b.host!r}", field="actions"
-            )
-        append({"acid": a.acid, "action": _iint_opt(a.action, "action"), "reroute": _enc_reroute(a.reroute)})
-    return {"host": host, "step": step, "t": _fnum_opt(b.t, "t"), "actions": items}
-
-
-def _enc_event(e: Event) -> dict:
-    return {"event": e.kind, "step": _iint(e.step, "step"), "t": _fnum(e.t, "t"), "acid": e.acid, "data": e.data}
-
-
-def _enc_clock(c: Clock) -> dict:
-    return {
-        "step": _iint(c.step, "step"),
-        "t": _fnum(c.t, "t"),
-        "mode": c.mode,
-        "paused": bool(c.paused) if isinstance(c.paused, (bool, np.bool_)) else c.paused,
-        "airborne": _iint(c.airborne, "airborne"),
-        "wall_time": _fnum(c.wall_time, "wall_time"),
-    }
-
-
-def _enc_request(r: ControlRequest) -> dict:
-    return {"verb": r.verb, "args": r.args}
-
-
-def _enc_reply(r: ControlReply) -> dict:
-    return {
-        "ok": bool(r.ok) if isinstance(r.ok, (bool, np.bool_)) else r.ok,
-        "error": r.error,
-        "data": r.data,
-        "step": _iint_opt(r.step, "step"),
-        "t": _fnum_opt(r.t, "t"),
-    }
-
-
-def _enc_error(r: ErrorReport) -> dict:
-    return {
-        "reason": r.reason,
-        "key": r.key,
-        "count": _iint(r.count, "count"),
-        "detail": r.detail,
-        "step": _iint_opt(r.step, "step"),
-        "t": _fnum_opt(r.t, "t"),
-    }
-
-
-_ENCODERS = {
-    OwnshipState: _enc_state,
-    Frame: _enc_frame,
-    Action: _enc_action,
-    ActionBatch: _enc_actions,
-    Event: _enc_event,
-    Clock: _enc_clock,
-    ControlRequest: _enc_request,
-    ControlReply: _enc_reply,
-    ErrorReport: _enc_error,
-    Outcome: _enc_outcome,
-}
-
-
-def _normalise_free(v: Any) -> Any:
+def _free(v: Any) -> Any:
     """numpy scalars/arrays and tuples inside free-form maps -> plain msgpack-able values."""
     if isinstance(v, dict):
-        return {k: _normalise_free(x) for k, x in v.items()}
+        return {k: _free(x) for k, x in v.items()}
     if isinstance(v, (list, tuple)):
-        return [_normalise_free(x) for x in v]
+        return [_free(x) for x in v]
     if isinstance(v, np.ndarray):
         return v.tolist()
     if isinstance(v, np.generic):
@@ -981,12 +412,75 @@ def _normalise_free(v: Any) -> Any:
     return v
 
 
-def _default(o: Any) -> Any:
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, np.generic):
-        return o.item()
-    raise TypeError(f"cannot encode a {type(o).__name__}")
+def _free_map(v: Any, name: str) -> dict:
+    if type(v) is not dict:
+        raise ProtocolError("wrong_type", f"{name} must be a dict", field=name)
+    return _free(v)
+
+
+def _batch_items(b: ActionBatch) -> list:
+    """The batch's actions as the wire's items: every one of the batch's step and host."""
+    step, host = b.step, b.host
+    items = []
+    append = items.append
+    for a in b.actions:
+        if not isinstance(a, Action):
+            raise ProtocolError("wrong_type", f"actions items must be Action, not {type(a).__name__}", field="actions")
+        if a.step != step:
+            raise ProtocolError("wrong_type", f"action for {a.acid} has step {a.step}, batch step {step}",
+                                field="actions")
+        if a.host and a.host != host:
+            raise ProtocolError("wrong_type", f"action for {a.acid} has host {a.host!r}, batch host {host!r}",
+                                field="actions")
+        v = a.action
+        append({"acid": a.acid, "action": v if v is None or type(v) is int else _iint(v, "action"),
+                "reroute": None if a.reroute is None else _reroute(a.reroute, "reroute")})
+    return items
+
+
+def _converter(tp: Any):
+    """How a field of declared type ``tp`` is written."""
+    origin = typing.get_origin(tp)
+    if origin is typing.Annotated:
+        return _converter(typing.get_args(tp)[0])
+    if origin in (typing.Union, getattr(__import__("types"), "UnionType", None)):
+        inner = [t for t in typing.get_args(tp) if t is not type(None) and t is not msgspec.UnsetType]
+        return _converter(inner[0]) if len(inner) == 1 else _same
+    if tp in _m.ARRAY_DTYPES:
+        return _array_of(_m.ARRAY_DTYPES[tp])
+    if tp is int:
+        return _iint
+    if tp is float:
+        return _fnum
+    if tp is bool:
+        return _bool
+    if tp is Reroute:
+        return _reroute
+    if origin is list:
+        (item,) = typing.get_args(tp)
+        if typing.get_origin(item) is tuple:
+            return _pairs
+        return _list
+    if origin is dict:
+        return _free_map
+    return _same  # str, Literal
+
+
+@functools.lru_cache(maxsize=None)
+def _plan(cls: type) -> tuple[tuple[str, str, Any, bool], ...]:
+    """(wire name, attribute, converter, omitted when None) of each field of ``cls``, in wire order."""
+    infos = {f.name: f for f in msgspec.structs.fields(cls) if f.name not in ("v", "sim")}
+    order = getattr(cls, "WIRE", None) or tuple(infos)
+    omit = getattr(cls, "OMIT_NONE", False)
+    plan = []
+    for name in order:
+        f = infos[name]
+        conv = _batch_items if (cls is ActionBatch and name == "actions") else _converter(f.type)
+        plan.append((f.encode_name, name, conv, omit and f.default is None))
+    return tuple(plan)
+
+
+_encoder = msgspec.msgpack.Encoder()
 
 
 def encode(msg: Any, sim: str, *, check: bool = True) -> bytes:
@@ -997,23 +491,27 @@ def encode(msg: Any, sim: str, *, check: bool = True) -> bytes:
     Free-form maps (Event.data, ControlRequest.args, ControlReply.data) may hold numpy scalars and
     arrays; they are converted to plain values.
     """
-    enc = _ENCODERS.get(type(msg))
-    if enc is None:
-        raise ProtocolError("wrong_kind", f"not a protocol message: {type(msg).__name__}")
-    body = enc(msg)
-    for k in ("data", "args"):
-        if k in body and body[k] is not None:
-            if type(body[k]) is not dict:
-                raise ProtocolError("wrong_type", f"{k} must be a dict", field=k)
-            body[k] = _normalise_free(body[k])
-    d = {"v": SCHEMA_VERSION, "sim": sim, "kind": msg.KIND}
-    d.update(body)
-    if check:
-        _decode_obj(d, None, None)
+    cls = type(msg)
+    kind = getattr(cls, "KIND", None)
+    if kind is None or MESSAGE_TYPES.get(kind) is not cls:
+        raise ProtocolError("wrong_kind", f"not a protocol message: {cls.__name__}")
+    d: dict[str, Any] = {"v": SCHEMA_VERSION, "sim": sim, "kind": kind}
+    for wire, name, conv, omit_none in _plan(cls):
+        val = getattr(msg, name)
+        if val is None:
+            if not omit_none:
+                d[wire] = None
+        elif conv is _batch_items:
+            d[wire] = _batch_items(msg)
+        else:
+            d[wire] = conv(val, name)
     try:
-        out = msgpack.packb(d, use_bin_type=True, default=_default)
+        out = _encoder.encode(d)
     except (TypeError, ValueError, OverflowError) as e:
-        raise ProtocolError("wrong_type", f"cannot encode {msg.KIND}: {e}") from None
+        raise ProtocolError("wrong_type", f"cannot encode {kind}: {e}") from None
     if len(out) > MAX_PAYLOAD:
-        raise ProtocolError("oversized", f"{msg.KIND} encodes to {len(out)} bytes > {MAX_PAYLOAD}")
+        raise ProtocolError("oversized", f"{kind} encodes to {len(out)} bytes > {MAX_PAYLOAD}")
+    if check:
+        _decode(out, None, None, MAX_PAYLOAD)
     return out
+

@@ -26,11 +26,12 @@ import math
 import sys
 from collections import Counter
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import msgpack
+import msgspec
 import numpy as np
 
 from . import keys
@@ -51,6 +52,7 @@ from .messages import (
     Outcome,
     OwnshipState,
     Reroute,
+    fields_of,
     same,
 )
 from .validation import MAX_PAYLOAD, MAX_STR, REASONS, ErrorCounter, ProtocolError, check_action, check_batch
@@ -264,8 +266,8 @@ def to_jsonable(msg: Any) -> dict:
     def conv(v: Any) -> Any:
         if isinstance(v, np.ndarray):
             return {"dtype": v.dtype.newbyteorder("<").str, "shape": list(v.shape), "data": v.tolist()}
-        if hasattr(v, "__dataclass_fields__"):
-            return {f.name: conv(getattr(v, f.name)) for f in fields(v)}
+        if isinstance(v, msgspec.Struct):
+            return {f: conv(getattr(v, f)) for f in fields_of(v)}
         if isinstance(v, (list, tuple)):
             return [conv(x) for x in v]
         if isinstance(v, dict):

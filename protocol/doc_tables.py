@@ -13,7 +13,12 @@ import ast
 import inspect
 import re
 import sys
+import types
+import typing
 from pathlib import Path
+from typing import Any
+
+import msgspec
 
 from sim_server.core.features import FEATURES
 
@@ -34,35 +39,6 @@ MESSAGE_ORDER = (
     "ErrorReport",
 )
 
-WIRE_NAMES: dict[tuple[str, str], str] = {("Event", "kind"): "event"}
-"""(class, field) -> wire field name where they differ."""
-
-WIRE_OPTIONAL: frozenset[tuple[str, str]] = frozenset(
-    {
-        ("Frame", "route_len"),
-        ("Frame", "route_latlon"),
-        ("Frame", "owners"),
-        ("Frame", "episode"),
-        ("OwnshipState", "owner"),
-        ("Reroute", "waypoints"),
-        ("Action", "action"),
-        ("Action", "reroute"),
-        ("Action", "t"),
-        ("ActionBatch", "t"),
-        ("Event", "acid"),
-        ("Event", "data"),
-        ("ControlRequest", "args"),
-        ("ControlReply", "error"),
-        ("ControlReply", "data"),
-        ("ControlReply", "step"),
-        ("ControlReply", "t"),
-        ("ErrorReport", "detail"),
-        ("ErrorReport", "step"),
-        ("ErrorReport", "t"),
-    }
-)
-"""Fields a sender may omit (or send as nil); every other field is required."""
-
 _ARRAY_TYPES: dict[tuple[str, str], str] = {
     ("OwnshipState", "obs"): "array `<f4` [128]",
     ("Frame", "obs"): "array `<f4` [N, 128]",
@@ -72,21 +48,63 @@ _ARRAY_TYPES: dict[tuple[str, str], str] = {
     ("Outcome", "terms"): "array `<f8` [N, 6]",
     ("Outcome", "final_obs"): "array `<f4` [M, 128]",
 }
-_TYPES: dict[str, str] = {
-    "str": "str",
-    "str | None": "str \\| nil",
-    "int": "int",
-    "int | None": "int \\| nil",
-    "float": "float (int accepted)",
-    "float | None": "float \\| nil",
-    "bool": "bool",
-    "list[str]": "array of str [N]",
-    "list[str] | None": "array of str [N] \\| nil",
-    "list[LatLon]": "array of [lat, lon] (float)",
-    "dict[str, Any]": "map, str keys",
-    "Reroute | None": "map Reroute \\| nil",
-    "list[Action]": "array of maps {acid, action, reroute}",
-}
+"""The shape of each array field, in words (the dtype comes from the schema); other arrays are [N]."""
+
+
+def _field_infos(cls: type) -> dict[str, msgspec.structs.FieldInfo]:
+    return {f.name: f for f in msgspec.structs.fields(cls) if f.name not in ("v", "sim")}
+
+
+def wire_name(cls: type, name: str) -> str:
+    """The key of field ``name`` of ``cls`` on the wire (from the schema: an Event's kind is ``event``)."""
+    return _field_infos(cls)[name].encode_name
+
+
+def wire_optional(cls: type, name: str) -> bool:
+    """Whether a sender may leave field ``name`` out (from the schema: it has a default that is not a
+    'required on the wire' marker)."""
+    f = _field_infos(cls)[name]
+    if f.default is not msgspec.NODEFAULT:
+        return True
+    return f.default_factory is not msgspec.NODEFAULT and f.default_factory not in messages.WIRE_REQUIRED_DEFAULTS
+
+
+def _render(cls_name: str, name: str, tp: Any) -> str:
+    origin = typing.get_origin(tp)
+    if origin is typing.Annotated:
+        return _render(cls_name, name, typing.get_args(tp)[0])
+    if origin in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        base = _render(cls_name, name, args[0]) if len(args) == 1 else " \\| ".join(
+            _render(cls_name, name, a) for a in args)
+        if len(args) < len(typing.get_args(tp)):
+            return "float \\| nil" if base.startswith("float") else base + " \\| nil"
+        return base
+    if tp in messages.ARRAY_DTYPES:
+        return _ARRAY_TYPES.get((cls_name, name), f"array `{messages.ARRAY_DTYPES[tp]}` [N]")
+    if tp is str or origin is typing.Literal:
+        return "str"
+    if tp is int:
+        return "int"
+    if tp is float:
+        return "float (int accepted)"
+    if tp is bool:
+        return "bool"
+    if origin is dict:
+        return "map, str keys"
+    if origin is list:
+        (item,) = typing.get_args(tp)
+        if typing.get_origin(item) is typing.Annotated:
+            item = typing.get_args(item)[0]
+        if item is str:
+            return "array of str [N]"
+        if typing.get_origin(item) is tuple:
+            return "array of [lat, lon] (float)"
+        if isinstance(item, type) and issubclass(item, msgspec.Struct):
+            return "array of maps {" + ", ".join(f.encode_name for f in msgspec.structs.fields(item)) + "}"
+    if isinstance(tp, type) and issubclass(tp, msgspec.Struct):
+        return f"map {tp.__name__}"
+    return str(tp)
 
 
 def message_fields() -> dict[str, list[tuple[str, str, str]]]:
@@ -116,14 +134,6 @@ def message_fields() -> dict[str, list[tuple[str, str, str]]]:
     return out
 
 
-def _wire_type(cls: str, name: str, ann: str) -> str:
-    if (cls, name) in _ARRAY_TYPES:
-        return _ARRAY_TYPES[(cls, name)]
-    if cls == "Frame" and ann == "np.ndarray":
-        return "array `<f8` [N]"
-    return _TYPES.get(ann, ann)
-
-
 def messages_table() -> str:
     """One Markdown table per message type: wire field, type, required, meaning and unit."""
     fl = message_fields()
@@ -134,12 +144,11 @@ def messages_table() -> str:
         head = f"#### `{cls_name}`" + (f" — kind `{kind}`" if kind else " — nested map")
         doc = " ".join((cls.__doc__ or "").split("\n\n")[0].split())
         lines = [head, "", doc, "", "| field | wire type | required | meaning [unit] |", "|---|---|---|---|"]
-        for name, ann, fdoc in fl[cls_name]:
-            wire = WIRE_NAMES.get((cls_name, name), name)
-            req = "optional" if (cls_name, name) in WIRE_OPTIONAL else "yes"
-            lines.append(
-                f"| `{wire}` | {_wire_type(cls_name, name, ann)} | {req} | {fdoc.replace('|', chr(92) + '|')} |"
-            )
+        infos = _field_infos(cls)
+        for name, _ann, fdoc in fl[cls_name]:
+            req = "optional" if wire_optional(cls, name) else "yes"
+            wtype = _render(cls_name, name, infos[name].type)
+            lines.append(f"| `{wire_name(cls, name)}` | {wtype} | {req} | {fdoc.replace('|', chr(92) + '|')} |")
         parts.append("\n".join(lines))
     return "\n\n".join(parts)
 

@@ -22,77 +22,21 @@ from collections import Counter
 from collections.abc import Callable, Container, Iterable, Mapping
 from typing import Any
 
-from sim_server.core.errors import AamcmError
-
+from . import messages as _m
 from .keys import VERBS, is_id
-from .messages import N_ACTIONS, Action, ActionBatch, ControlRequest, ErrorReport
 
-REASONS: tuple[str, ...] = (
-    "garbage",
-    "schema_version",
-    "wrong_kind",
-    "wrong_type",
-    "missing_field",
-    "non_finite",
-    "out_of_range",
-    "oversized",
-    "unknown_aircraft",
-    "stale_step",
-    "future_step",
-    "not_owner",
-    "wrong_sim",
+from .reasons import (  # noqa: E402  (re-exported: the public home of these names)
+    MAX_AIRCRAFT,
+    MAX_DEPTH,
+    MAX_ITEMS,
+    MAX_PAYLOAD,
+    MAX_STR,
+    MAX_WAYPOINTS,
+    REASON_HELP,
+    REASONS,
+    ProtocolError,
+    _rebuild,
 )
-"""The closed set of rejection reasons (see docs/protocol.md, "Validation")."""
-
-REASON_HELP: dict[str, str] = {
-    "garbage": "the payload is not one well-formed msgpack value",
-    "schema_version": "the 'v' field is not SCHEMA_VERSION",
-    "wrong_kind": "the message kind is unknown, not the one expected, or does not belong on this key",
-    "wrong_type": "a value (or the top-level value) has the wrong msgpack type, dtype or shape",
-    "missing_field": "a required field is absent",
-    "non_finite": "a number is NaN or infinite",
-    "out_of_range": "a number or name is outside its allowed range or set",
-    "oversized": "the payload, a string, an array or a list exceeds its size limit",
-    "unknown_aircraft": "the aircraft is not flying in this sim",
-    "stale_step": "the message answers an older step than the current one",
-    "future_step": "the message answers a step that has not happened yet",
-    "not_owner": "the sending host has not claimed this aircraft",
-    "wrong_sim": "the message names another sim id",
-}
-
-MAX_PAYLOAD = 1 << 20
-"""Largest accepted payload [bytes]; larger ones are rejected as ``oversized`` before unpacking."""
-MAX_STR = 1 << 16
-"""Longest accepted string [characters] (ids are limited to 64 by their pattern)."""
-MAX_ITEMS = 1 << 16
-"""Longest accepted msgpack array or map [items]."""
-MAX_AIRCRAFT = 4096
-"""Most rows in a Frame / actions in an ActionBatch."""
-MAX_WAYPOINTS = 4096
-"""Most waypoints in one route or reroute."""
-MAX_DEPTH = 8
-"""Deepest nesting of free-form ``data`` / ``args`` maps."""
-
-
-class ProtocolError(AamcmError, ValueError):
-    """A rejected message. ``reason`` is one of REASONS; ``detail`` says what exactly; ``field`` names the
-    offending field when there is one."""
-
-    def __init__(self, reason: str, detail: str = "", *, field: str | None = None) -> None:
-        if reason not in REASONS:
-            raise ValueError(f"unknown protocol error reason {reason!r}")
-        self.reason = reason
-        self.detail = detail
-        self.field = field
-        super().__init__(f"{reason}: {detail}" if detail else reason)
-
-    def __reduce__(self):  # picklable across processes
-        return (_rebuild, (self.reason, self.detail, self.field))
-
-
-def _rebuild(reason: str, detail: str, field: str | None) -> ProtocolError:
-    return ProtocolError(reason, detail, field=field)
-
 
 # ---- semantic checks (the receiver's state) ----
 
@@ -119,13 +63,13 @@ def _owner(owner_of: Mapping[str, str] | Callable[[str], str | None] | None, aci
 
 
 def check_action(
-    action: Action,
+    action: _m.Action,
     *,
     step: int,
     known_aircraft: Container[str],
     owner_of: Mapping[str, str] | Callable[[str], str | None] | None = None,
     host: str | None = None,
-    n_actions: int = N_ACTIONS,
+    n_actions: int | None = None,
     vertiport_ids: Container[str] | None = None,
 ) -> None:
     """Semantic checks the server applies to an (already decoded) action before using it.
@@ -142,7 +86,9 @@ def check_action(
     Returns None, or raises :class:`ProtocolError`. Also usable in-process (Gym backend) on actions that
     never went through the codec.
     """
-    if not isinstance(action, Action):
+    if n_actions is None:
+        n_actions = _m.N_ACTIONS
+    if not isinstance(action, _m.Action):
         raise ProtocolError("wrong_kind", f"expected an Action, got {type(action).__name__}")
     acid = action.acid
     if not isinstance(acid, str) or not is_id(acid):
@@ -189,20 +135,20 @@ def check_action(
 
 
 def check_batch(
-    batch: ActionBatch,
+    batch: _m.ActionBatch,
     *,
     step: int,
     known_aircraft: Container[str],
     owner_of: Mapping[str, str] | Callable[[str], str | None] | None = None,
-    n_actions: int = N_ACTIONS,
+    n_actions: int | None = None,
     vertiport_ids: Container[str] | None = None,
-) -> tuple[list[Action], list[ProtocolError]]:
+) -> tuple[list[_m.Action], list[ProtocolError]]:
     """Check every action of a batch on its own (the sender is ``batch.host``).
 
     Returns ``(accepted, rejected)``: one bad action does not drop the others. A batch naming the same
     aircraft twice keeps the first and rejects the rest as ``out_of_range``.
     """
-    ok: list[Action] = []
+    ok: list[_m.Action] = []
     bad: list[ProtocolError] = []
     seen: set[str] = set()
     for a in batch.actions:
@@ -254,11 +200,11 @@ VERB_ARGS: dict[str, dict[str, tuple[tuple[type, ...], bool]]] = {
 """Known arguments of each verb: name -> (python types, required). Unknown extra args are passed through."""
 
 
-def check_request(req: ControlRequest, verb: str | None = None) -> None:
+def check_request(req: _m.ControlRequest, verb: str | None = None) -> None:
     """Check a control request's verb (against ``verb``, the one of the key, when given) and the types of
     its known arguments (``VERB_ARGS``). Raises ProtocolError (``wrong_kind`` for a verb mismatch or
     unknown verb, ``missing_field``, ``wrong_type``, ``out_of_range``)."""
-    if not isinstance(req, ControlRequest):
+    if not isinstance(req, _m.ControlRequest):
         raise ProtocolError("wrong_kind", f"expected a ControlRequest, got {type(req).__name__}")
     if verb is not None and req.verb != verb:
         raise ProtocolError("wrong_kind", f"request verb {req.verb!r} sent to the {verb!r} queryable", field="verb")
@@ -326,12 +272,12 @@ class ErrorCounter:
 
     def record(
         self, err: ProtocolError, key: str = "", *, step: int | None = None, t: float | None = None
-    ) -> ErrorReport | None:
+    ) -> _m.ErrorReport | None:
         """Count ``err`` (received on ``key``); return the ErrorReport to publish, or None when throttled."""
         n = self.add(err)
         if self.throttle and n & (n - 1):
             return None
-        return ErrorReport(reason=err.reason, key=key, count=n, detail=err.detail[:1000], step=step, t=t)
+        return _m.ErrorReport(reason=err.reason, key=key, count=n, detail=err.detail[:1000], step=step, t=t)
 
     @property
     def total(self) -> int:

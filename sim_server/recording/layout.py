@@ -132,27 +132,54 @@ _BATCH_ITEM = {
                    "reroute": _REROUTE},
     "required": ["acid"],
 }
-_ANN = {
-    "str": {"type": "string"},
-    "str | None": {"type": ["string", "null"]},
-    "int": {"type": "integer"},
-    "int | None": {"type": ["integer", "null"]},
-    "float": {"type": "number"},
-    "float | None": {"type": ["number", "null"]},
-    "bool": {"type": "boolean"},
-    "list[str]": {"type": "array", "items": {"type": "string"}},
-    "list[str] | None": {"type": ["array", "null"], "items": {"type": "string"}},
-    "list[LatLon]": _LATLON,
-    "dict[str, Any]": {"type": "object"},
-    "Reroute | None": _REROUTE,
-    "list[Action]": {"type": "array", "items": _BATCH_ITEM},
-    "np.ndarray": _ARRAY,
-    "np.ndarray | None": {"anyOf": [_ARRAY, {"type": "null"}]},
-}
+def _json_type(tp: Any) -> dict[str, Any]:
+    """The JSON Schema fragment of a field of declared type ``tp`` (the schema of :mod:`protocol.messages`)."""
+    import types
+    import typing
+
+    import msgspec
+
+    from protocol.messages import ARRAY_DTYPES
+
+    origin = typing.get_origin(tp)
+    if origin is typing.Annotated:
+        return _json_type(typing.get_args(tp)[0])
+    if origin in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        inner = _json_type(args[0])
+        if len(args) == len(typing.get_args(tp)) or inner in (_LATLON, _REROUTE, {"type": "object"}):
+            return inner
+        if "properties" in inner:
+            return {"anyOf": [inner, {"type": "null"}]}
+        return {**inner, "type": [inner["type"], "null"]}
+    if tp in ARRAY_DTYPES:
+        return _ARRAY
+    if tp is str or origin is typing.Literal:
+        return {"type": "string"}
+    if tp is int:
+        return {"type": "integer"}
+    if tp is float:
+        return {"type": "number"}
+    if tp is bool:
+        return {"type": "boolean"}
+    if origin is dict:
+        return {"type": "object"}
+    if origin is list:
+        item = _json_type(typing.get_args(tp)[0])
+        if item.get("items") and item.get("minItems") == 2:  # a [lat, lon] pair
+            return _LATLON
+        return {"type": "array", "items": item}
+    if origin is tuple:
+        return {"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 2}
+    if isinstance(tp, type) and issubclass(tp, msgspec.Struct):
+        return _REROUTE if tp.__name__ == "Reroute" else _BATCH_ITEM
+    return {}
 
 
 def _message_schema(cls_name: str) -> dict[str, Any]:
-    from protocol.doc_tables import WIRE_NAMES, WIRE_OPTIONAL, message_fields
+    import msgspec
+
+    from protocol.doc_tables import message_fields, wire_name, wire_optional
     from protocol.messages import MESSAGE_TYPES
 
     kind = next(k for k, c in MESSAGE_TYPES.items() if c.__name__ == cls_name)
@@ -162,13 +189,15 @@ def _message_schema(cls_name: str) -> dict[str, Any]:
         "kind": {"const": kind},
     }
     required = ["v", "sim", "kind"]
-    for name, ann, doc in message_fields()[cls_name]:
-        wire = WIRE_NAMES.get((cls_name, name), name)
-        prop = dict(_ANN.get(ann, {}))
+    cls = MESSAGE_TYPES[kind]
+    types_of = {f.name: f.type for f in msgspec.structs.fields(cls)}
+    for name, _ann, doc in message_fields()[cls_name]:
+        wire = wire_name(cls, name)
+        prop = dict(_json_type(types_of[name]))
         if doc:
             prop["description"] = doc
         props[wire] = prop
-        if (cls_name, name) not in WIRE_OPTIONAL:
+        if not wire_optional(cls, name):
             required.append(wire)
     return {
         "$schema": "https://json-schema.org/draft/2020-12/schema",

@@ -99,19 +99,19 @@ def test_decoded_arrays_are_float32_and_read_only():
 @pytest.mark.parametrize("dim", [44, 50, 161])
 def test_observation_width_follows_the_scenario(dim):
     """41 + 3 per vertiport: a 3-vertiport sim sends 50 features; any other width is refused both ways."""
-    import dataclasses
+    import msgspec
 
     from protocol.validation import ProtocolError
 
     f = sample_frame(2)
-    f3 = dataclasses.replace(f, obs=np.arange(2 * dim, dtype=np.float32).reshape(2, dim))
+    f3 = msgspec.structs.replace(f, obs=np.arange(2 * dim, dtype=np.float32).reshape(2, dim))
     back = decode(encode(f3, SIM))
     assert back.obs.shape == (2, dim)
     np.testing.assert_array_equal(back.obs, f3.obs)
-    st = dataclasses.replace(sample_state(), obs=np.ones(dim, np.float32))
+    st = msgspec.structs.replace(sample_state(), obs=np.ones(dim, np.float32))
     assert decode(encode(st, SIM)).obs.shape == (dim,)
     with pytest.raises(ProtocolError):
-        encode(dataclasses.replace(f, obs=np.zeros((2, dim - 1), np.float32)), SIM)
+        encode(msgspec.structs.replace(f, obs=np.zeros((2, dim - 1), np.float32)), SIM)
     d = raw(encode(f3, SIM))
     d["obs"] = {"dtype": "<f4", "shape": [2, dim + 1], "data": b"\0" * 4 * 2 * (dim + 1)}
     with pytest.raises(ProtocolError, match="shape"):

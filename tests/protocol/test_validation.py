@@ -172,7 +172,7 @@ def test_conformance_bad_payloads(name, payload, reason, expect):
 
 def test_missing_field_per_message_matches_docs():
     """Removing a field gives missing_field exactly when docs/protocol.md marks it required."""
-    from protocol.doc_tables import WIRE_NAMES, WIRE_OPTIONAL, message_fields
+    from protocol.doc_tables import message_fields, wire_name, wire_optional
 
     fl = message_fields()
     for name, msg in sample_messages().items():
@@ -181,13 +181,13 @@ def test_missing_field_per_message_matches_docs():
         cls = type(msg).__name__
         base = msgpack.unpackb(encode(msg, SIM), raw=False)
         for field, _, _ in fl[cls]:
-            wire = WIRE_NAMES.get((cls, field), field)
+            wire = wire_name(type(msg), field)
             d = dict(base)
             d.pop(wire)
             if cls == "Frame" and field.startswith("route_"):  # optional as a pair
                 d.pop("route_len", None)
                 d.pop("route_latlon", None)
-            if (cls, field) in WIRE_OPTIONAL:
+            if wire_optional(type(msg), field):
                 decode(pack(d))
             else:
                 assert reason_of(pack(d)) == "missing_field", (cls, field)
