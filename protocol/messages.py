@@ -182,17 +182,13 @@ def _numbers(owner: str, names: tuple[str, ...], values: list[float], ranges: di
 
 
 def _waypoints(owner: str, name: str, pts: list) -> None:
-    """Finite WGS84 points."""
-    if not pts:
-        return
-    a = np.array(pts, dtype=np.float64)
-    if not np.isfinite(a).all():
-        i = int(np.flatnonzero(~np.isfinite(a).all(axis=1))[0])
-        raise ProtocolError("non_finite", f"{owner}: {name}[{i}] is {tuple(pts[i])}", field=name)
-    bad = (np.abs(a[:, 0]) > 90.0) | (np.abs(a[:, 1]) > 180.0)
-    if bad.any():
-        i = int(np.flatnonzero(bad)[0])
-        raise ProtocolError("out_of_range", f"{owner}: {name}[{i}] {tuple(pts[i])} is not a WGS84 point", field=name)
+    """Finite WGS84 points (one comparison each in the common case: NaN and inf fail it too)."""
+    for i, (la, lo) in enumerate(pts):
+        if not (-90.0 <= la <= 90.0 and -180.0 <= lo <= 180.0):
+            if not (math.isfinite(la) and math.isfinite(lo)):
+                raise ProtocolError("non_finite", f"{owner}: {name}[{i}] is ({la}, {lo})", field=name)
+            raise ProtocolError("out_of_range", f"{owner}: {name}[{i}] ({la}, {lo}) is not a WGS84 point",
+                                field=name)
 
 
 def _shape(owner: str, name: str, arr: np.ndarray, shape: tuple[int, ...]) -> None:
@@ -204,7 +200,7 @@ def _shape(owner: str, name: str, arr: np.ndarray, shape: tuple[int, ...]) -> No
 def obs_width(arr: Any, lead: int) -> int:
     """The observation width an array of ``lead`` + 1 dims declares when a scenario can have it (41 + 3 per
     vertiport: 128 on nyc), else OBS_DIM, whose shape check then names the mismatch."""
-    sh = np.shape(arr)
+    sh = arr.shape if isinstance(arr, np.ndarray) else np.shape(arr)
     if len(sh) == lead + 1 and sh[-1] != OBS_DIM and is_obs_dim(int(sh[-1])):
         return int(sh[-1])
     return OBS_DIM
