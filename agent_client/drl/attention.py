@@ -137,16 +137,16 @@ class AttentionEncoder(nn.Module):
             raise ValueError(f"embed_dim ({embed_dim}) must be a multiple of num_heads ({num_heads})")
         self.embed_dim = embed_dim
         self.output_dim = hidden_dim
-        self.query_net = nn.Sequential(layer_init(nn.Linear(len(QUERY_IDX), embed_dim)), nn.ReLU(),
+        self.query_net = nn.Sequential(layer_init(nn.Linear(len(QUERY_IDX), embed_dim)), nn.ReLU(inplace=True),
                                        layer_init(nn.Linear(embed_dim, embed_dim)))
-        self.wpt_net = nn.Sequential(layer_init(nn.Linear(WPT_FEATURES, embed_dim)), nn.ReLU(),
+        self.wpt_net = nn.Sequential(layer_init(nn.Linear(WPT_FEATURES, embed_dim)), nn.ReLU(inplace=True),
                                      layer_init(nn.Linear(embed_dim, embed_dim)))
-        self.vp_net = nn.Sequential(layer_init(nn.Linear(VP_FEATURES, embed_dim)), nn.ReLU(),
+        self.vp_net = nn.Sequential(layer_init(nn.Linear(VP_FEATURES, embed_dim)), nn.ReLU(inplace=True),
                                     layer_init(nn.Linear(embed_dim, embed_dim)))
         self.type_embed = nn.Embedding(len(TOKEN_KINDS), embed_dim)
         self.attn = TokenAttention(embed_dim, num_heads)
-        self.out = nn.Sequential(layer_init(nn.Linear(2 * embed_dim, hidden_dim)), nn.ReLU(),
-                                 layer_init(nn.Linear(hidden_dim, hidden_dim)), nn.ReLU())
+        self.out = nn.Sequential(layer_init(nn.Linear(2 * embed_dim, hidden_dim)), nn.ReLU(inplace=True),
+                                 layer_init(nn.Linear(hidden_dim, hidden_dim)), nn.ReLU(inplace=True))
 
     def forward(self, obs: torch.Tensor, pad_mask: torch.Tensor | None = None) -> torch.Tensor:
         """``obs`` (N, D) normalised (D = 128 on nyc); ``pad_mask`` (N, N_WPT + V) True = ignore (default:
@@ -157,7 +157,7 @@ class AttentionEncoder(nn.Module):
         q = self.query_net(query)
         # Token = second layer of its kind's MLP (linear) + type embedding: given to the attention in that
         # factored form (TokenAttention.forward_factored), so no (N, T, d) token tensor is ever built.
-        groups = [(torch.relu(net[0](x)), net[2], self.type_embed.weight[i])
+        groups = [(net[0](x).relu_(), net[2], self.type_embed.weight[i])
                   for i, (net, x) in enumerate(((self.wpt_net, wpt), (self.vp_net, vp)))]
         # A row with every token masked (an idle slot) would give NaN from the softmax: attend over
         # everything there and zero its context instead.
