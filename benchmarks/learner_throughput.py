@@ -19,6 +19,8 @@ The machine this runs on is shared and noisy, so ``--baseline REF`` measures the
 (``git archive`` into a temporary folder) the same way, alternating baseline and current in fresh
 subprocesses ``--repeat`` times, and reports the medians of both and their ratio (``speedup``). Without
 it only the current code is measured. The load average before and after is part of the output.
+``--cpu-time`` divides by the process's CPU seconds instead of wall seconds (one torch thread, so one core):
+the rate an idle core gives, much less sensitive to other jobs on the machine than the wall rate.
 """
 
 from __future__ import annotations
@@ -39,13 +41,16 @@ KEYS = ("sacd_updates_per_s", "ppo_samples_per_s", "ppo_updates_per_s", "sacd_co
         "ppo_collect_env_steps_per_s")
 
 
+CLOCK = time.perf_counter  # or time.process_time (--cpu-time): CPU seconds of this one-threaded process
+
+
 def _timed(fn: Any, seconds: float, min_calls: int = 3) -> tuple[int, float]:
-    """Call ``fn`` until ``seconds`` have passed (at least ``min_calls`` times); (calls, elapsed)."""
-    calls, t0 = 0, time.perf_counter()
-    while calls < min_calls or time.perf_counter() - t0 < seconds:
+    """Call ``fn`` until ``seconds`` have passed on :data:`CLOCK` (at least ``min_calls`` times); (calls, elapsed)."""
+    calls, t0 = 0, CLOCK()
+    while calls < min_calls or CLOCK() - t0 < seconds:
         fn()
         calls += 1
-    return calls, time.perf_counter() - t0
+    return calls, CLOCK() - t0
 
 
 def measure(task: str, episodes: int, warmup: int, seconds: float, seed: int) -> dict[str, float]:
@@ -112,7 +117,7 @@ def measure(task: str, episodes: int, warmup: int, seconds: float, seed: int) ->
 def _run_worker(pythonpath: Path, a: argparse.Namespace) -> dict[str, float]:
     env = {**os.environ, "PYTHONPATH": str(pythonpath), "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
     cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", "--task", a.task, "--episodes", str(a.episodes),
-           "--warmup", str(a.warmup), "--seconds", str(a.seconds), "--seed", str(a.seed)]
+           "--warmup", str(a.warmup), "--seconds", str(a.seconds), "--seed", str(a.seed)] + ["--cpu-time"] * a.cpu_time
     res = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False)
     if res.returncode:
         raise SystemExit(f"benchmark worker for {pythonpath} failed:\n{res.stderr[-2000:]}")
@@ -128,15 +133,20 @@ def main() -> None:
     p.add_argument("--repeat", type=int, default=3)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--baseline", metavar="GIT_REF", help="also measure this commit, alternating with the current code")
+    p.add_argument("--cpu-time", action="store_true",
+                   help="rates per CPU second of the (one-threaded) process instead of per wall second: on a "
+                        "machine shared with other jobs this is what an idle core would give")
     p.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     a = p.parse_args()
     if a.worker:
+        global CLOCK
+        CLOCK = time.process_time if a.cpu_time else time.perf_counter
         print(json.dumps(measure(a.task, a.episodes, a.warmup, a.seconds, a.seed)))
         return
 
     load0 = os.getloadavg()
     result: dict[str, Any] = {"task": a.task, "episodes": a.episodes, "seconds": a.seconds, "repeat": a.repeat,
-                              "torch_threads": 1}
+                              "torch_threads": 1, "clock": "process_time" if a.cpu_time else "wall"}
     with tempfile.TemporaryDirectory() as tmp:
         trees = {"current": ROOT}
         if a.baseline:
