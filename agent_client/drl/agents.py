@@ -4,6 +4,11 @@
 and acts greedily (the most probable action) on the normalised observation, every aircraft of a batch in
 one forward pass. The training loop evaluates its current policy through the same class
 (:meth:`PolicyAgent.from_policy`), so what is evaluated while training is what is deployed.
+
+An agent loaded from a checkpoint sets torch to one CPU thread (:data:`INFERENCE_THREADS`): its batches
+are a few hundred rows, where a second thread only waits, and the processes that load one (an
+evaluation worker, an agent host) run one per core. With torch's default (every core) on a loaded
+2-core machine, one evaluation day took over 300 s instead of 37 s (docs/training.md, "Speed").
 """
 
 from __future__ import annotations
@@ -22,6 +27,8 @@ from sim_server.core.features import normalise
 from ..agents.base import Agent, AgentContext, AgentOutput, ObservationBatch
 
 log = logging.getLogger(__name__)
+
+INFERENCE_THREADS = 1
 
 
 def load_checkpoint(path: str | Path, device: str | torch.device = "cpu") -> dict[str, Any]:
@@ -79,6 +86,8 @@ class PolicyAgent(Agent):
             if not checkpoint:
                 raise ConfigError(f"{self.kind} needs a checkpoint: --kind {self.kind}:PATH/best.pt")
             ckpt = load_checkpoint(checkpoint, self.device)
+            if self.device.type == "cpu" and torch.get_num_threads() != INFERENCE_THREADS:
+                torch.set_num_threads(INFERENCE_THREADS)
             if ckpt.get("algo") != self.algo:
                 raise ConfigError(f"{checkpoint} holds a {ckpt.get('algo')!r} policy, not {self.algo!r}")
             policy = policy_from_checkpoint(ckpt, self.device)

@@ -42,7 +42,9 @@ def test_iterations_learn_checkpoint_and_agent_agree(algo, cls, hp, tmp_path) ->
 
     path = tmp_path / "best.pt"
     save_checkpoint(best_checkpoint(learner, TrainArgs(algo=algo), args, algo_module(algo), "T1", 3, 0.5), path)
+    torch.set_num_threads(2)  # torch's default on this machine; a loaded agent runs its small batches on one
     agent = make_agent(f"{algo}:{path}", AgentContext(scenario=st.sim.scenario, task="T1"))
+    assert torch.get_num_threads() == 1
     assert agent.kind == algo and agent.info["eval_score"] == 0.5
     for _ in range(3):  # the same actions as the trained policy, on a few decision steps
         batch = observation_batch(st.sim, st.sim.active_slots)
