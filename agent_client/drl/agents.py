@@ -1,7 +1,8 @@
 """The DRL agent kinds ``sacd-a`` and ``d2mav-a``: a trained policy behind the :class:`Agent` interface.
 
-``--kind sacd-a:PATH`` loads ``PATH`` (a ``best.pt`` written by ``aamcm train``, or a folder holding one)
-and acts greedily (the most probable action) on the normalised observation, every aircraft of a batch in
+``--kind sacd-a:PATH`` loads ``PATH``: a ``best.pt`` written by ``aamcm train``, a task folder holding one, or a
+run folder (the ``best.pt`` of its last curriculum task that has one). ``--kind sacd-a`` with no path loads the
+policy shipped in the package, ``agent_client/drl/policies/<kind>.pt`` (:func:`shipped_policy`). It acts greedily (the most probable action) on the normalised observation, every aircraft of a batch in
 one forward pass. The training loop evaluates its current policy through the same class
 (:meth:`PolicyAgent.from_policy`), so what is evaluated while training is what is deployed.
 
@@ -13,6 +14,7 @@ evaluation worker, an agent host) run one per core. With torch's default (every 
 
 from __future__ import annotations
 
+import json
 import logging
 from pathlib import Path
 from typing import Any
@@ -29,13 +31,36 @@ from ..agents.base import Agent, AgentContext, AgentOutput, ObservationBatch
 log = logging.getLogger(__name__)
 
 INFERENCE_THREADS = 1
+SHIPPED_DIR = Path(__file__).resolve().parent / "policies"  # package data: <kind>.pt, one per DRL kind
+
+
+def shipped_policy(kind: str) -> Path:
+    """The checkpoint that ``--agents KIND`` (no path) loads; ConfigError, one line, when it is not there."""
+    p = SHIPPED_DIR / f"{kind}.pt"
+    if not p.is_file():
+        raise ConfigError(f"{kind}: no shipped policy ({p} is missing); train one with `aamcm train --algo {kind}"
+                          f" --out runs/{kind}` and fly it with --agents {kind}:runs/{kind}")
+    return p
+
+
+def resolve_checkpoint(path: str | Path) -> Path:
+    """A checkpoint file from ``path``: the file itself, ``path/best.pt``, or for a run folder the ``best.pt`` of
+    its last task (the order of its ``train.json``, else by name) that has one."""
+    p = Path(path)
+    if not p.is_dir() or (p / "best.pt").is_file():
+        return p / "best.pt" if p.is_dir() else p
+    tasks: list[str] = []
+    try:
+        tasks = list(json.loads((p / "train.json").read_text())["train_args"]["tasks"])
+    except (OSError, ValueError, KeyError, TypeError):
+        tasks = sorted(d.name for d in p.iterdir() if d.is_dir())
+    found = [p / t / "best.pt" for t in tasks if (p / t / "best.pt").is_file()]
+    return found[-1] if found else p / "best.pt"
 
 
 def load_checkpoint(path: str | Path, device: str | torch.device = "cpu") -> dict[str, Any]:
-    """Read a training checkpoint (a file, or a folder holding ``best.pt``); tensors only, no pickled code."""
-    p = Path(path)
-    if p.is_dir():
-        p = p / "best.pt"
+    """Read a training checkpoint (see :func:`resolve_checkpoint`); tensors only, no pickled code."""
+    p = resolve_checkpoint(path)
     if not p.is_file():
         raise ConfigError(f"checkpoint not found: {p}")
     try:
@@ -84,7 +109,7 @@ class PolicyAgent(Agent):
         self.trained_on: list = []
         if policy is None:
             if not checkpoint:
-                raise ConfigError(f"{self.kind} needs a checkpoint: --kind {self.kind}:PATH/best.pt")
+                checkpoint = self.checkpoint = str(shipped_policy(self.kind))
             ckpt = load_checkpoint(checkpoint, self.device)
             if self.device.type == "cpu" and torch.get_num_threads() != INFERENCE_THREADS:
                 torch.set_num_threads(INFERENCE_THREADS)

@@ -88,11 +88,50 @@ def test_gae_is_cut_at_flight_boundaries() -> None:
     np.testing.assert_allclose(adv, [d0 + g * lam * d1, d1, 0.0, d3 + g * lam * d4, d4], rtol=1e-6)
 
 
-def test_drl_kinds_need_a_checkpoint() -> None:
+def _tiny_checkpoint(algo: str, path, task: str = "T1") -> None:
+    """An untrained policy written as ``aamcm train`` writes best.pt (what a shipped policy is)."""
+    args = make_algo_args(algo, TINY_SACD if algo == "sacd-a" else TINY_PPO)
+    learner = (SACD if algo == "sacd-a" else PPO)(args, seed=0)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    save_checkpoint(best_checkpoint(learner, TrainArgs(algo=algo), args, algo_module(algo), task, 1, 0.25), path)
+
+
+@pytest.mark.parametrize("algo", ["sacd-a", "d2mav-a"])
+def test_no_path_loads_the_shipped_policy(algo, tmp_path, monkeypatch) -> None:
+    import agent_client.drl.agents as drl_agents
+
+    monkeypatch.setattr(drl_agents, "SHIPPED_DIR", tmp_path)
+    _tiny_checkpoint(algo, tmp_path / f"{algo}.pt")
+    agent = make_agent(algo, AgentContext(scenario=stepper().sim.scenario, task="T1"))
+    assert agent.kind == algo and agent.info["eval_score"] == 0.25
+    assert agent.checkpoint == str(tmp_path / f"{algo}.pt")
+
+
+def test_a_missing_shipped_policy_is_one_clear_line(tmp_path, monkeypatch, capsys) -> None:
+    import agent_client.drl.agents as drl_agents
+    from sim_server.cli import main
+
+    monkeypatch.setattr(drl_agents, "SHIPPED_DIR", tmp_path)
     ctx = AgentContext(scenario=stepper().sim.scenario)
-    with pytest.raises(ConfigError, match=r"sacd-a needs a checkpoint: --kind sacd-a:PATH/best.pt"):
-        make_agent("sacd-a", ctx)
-    with pytest.raises(ConfigError, match=r"d2mav-a needs a checkpoint"):
-        make_agent("d2mav-a", ctx)
+    for algo in ("sacd-a", "d2mav-a"):
+        want = rf"{algo}: no shipped policy \({tmp_path / algo}.pt is missing\); train one with `aamcm train --algo {algo}"
+        with pytest.raises(ConfigError, match=want):
+            make_agent(algo, ctx)
+    rc = main(["eval", "--agents", "heuristic,d2mav-a", "--task", "T3", "--days", "1", "--out", str(tmp_path / "e")])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1 and f"{tmp_path / 'd2mav-a'}.pt is missing" in err, err
     with pytest.raises(ConfigError, match="not found"):
         make_agent("sacd-a:/nonexistent/best.pt", ctx)
+
+
+def test_a_run_folder_loads_its_last_task(tmp_path) -> None:
+    run = tmp_path / "run"
+    for task in ("T1", "T2", "T3"):
+        _tiny_checkpoint("sacd-a", run / task / "best.pt", task)
+    ctx = AgentContext(scenario=stepper().sim.scenario, task="T3")
+    assert make_agent(f"sacd-a:{run}", ctx).info["task"] == "T3"  # no train.json: the last by name
+    (run / "train.json").write_text('{"train_args": {"tasks": ["T3", "T2", "T1"]}}')
+    assert make_agent(f"sacd-a:{run}", ctx).info["task"] == "T1"  # the curriculum's order
+    assert make_agent(f"sacd-a:{run / 'T2'}", ctx).info["task"] == "T2"  # a task folder
+    with pytest.raises(ConfigError, match="not found"):
+        make_agent(f"sacd-a:{tmp_path}", ctx)
