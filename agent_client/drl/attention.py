@@ -22,6 +22,8 @@ where ownship attends over the intruders.
 
 from __future__ import annotations
 
+from typing import Any
+
 import torch
 from torch import nn
 
@@ -96,36 +98,136 @@ class TokenAttention(nn.Module):
         return self.out_proj(torch.einsum("nht,nthd->nhd", weights, v).reshape(n, d))
 
 
-    def forward_factored(self, query: torch.Tensor, groups: list[tuple[torch.Tensor, nn.Linear, torch.Tensor]],
+    def forward_factored(self, query: torch.Tensor,
+                         groups: list[tuple[torch.Tensor, nn.Linear, nn.Linear, torch.Tensor]],
                          pad_mask: torch.Tensor) -> torch.Tensor:
         """:meth:`forward` over tokens given in factored form, without building them.
 
-        Each group is (``hidden`` (N, T_g, d_h), ``linear`` d_h -> d, ``offset`` (d,)) and stands for the
-        tokens ``linear(hidden) + offset``; the groups' tokens are concatenated in order (``pad_mask`` covers
-        them all). The same function as :meth:`forward` on those tokens, up to float rounding, but cheaper:
-        keys and values are linear in the token, so the query is carried into each group's hidden space
-        (u = W₂ᵀ W_kᵀ q per head) and the attention-weighted mean of the hidden vectors is carried back
-        (W_v W₂ h̄ + mass · W_v c) instead of mapping every token through ``linear`` and ``kv_proj``. That
-        is (N·H) small products in place of (N·T) big ones; the key bias adds the same to every score of a
-        head and drops out of the softmax.
+        Each group is (``feats`` (N, T_g, F_g), ``first`` F_g -> d_h, ``second`` d_h -> d, ``offset`` (d,)) and
+        stands for the tokens ``second(relu(first(feats))) + offset``; the groups' tokens are concatenated in
+        order (``pad_mask`` covers them all). The same function as :meth:`forward` on those tokens, up to
+        float rounding, but cheaper: keys and values are linear in the token, so the query is carried into
+        each group's hidden space (u = W₂ᵀ W_kᵀ q per head) and the attention-weighted mean of the hidden
+        vectors is carried back (W_v W₂ h̄ + mass · W_v c) instead of mapping every token through ``second``
+        and ``kv_proj``. That is (N·H) small products in place of (N·T) big ones; the key bias adds the same
+        to every score of a head and drops out of the softmax. What is left per token (the first layer, the
+        scores, the weighted mean) runs in row chunks that stay in cache (:class:`ChunkedTokenPool`).
         """
         n, d = query.shape
         h, dh = self.num_heads, self.head_dim
+        w_q, b_q = self.q_proj.weight.view(h, dh, d), self.q_proj.bias.view(h, dh)
         w_k, w_v = self.kv_proj.weight.view(2, h, dh, d).unbind(0)  # (H, dh, d) each
         b_v = self.kv_proj.bias[d:].view(h, dh)
-        q = self.q_proj(query).view(n, h, dh) * dh**-0.5
-        u = torch.einsum("nhe,hed->nhd", q, w_k)  # the query in token space, (N, H, d)
-        scores = []
-        for hidden, linear, offset in groups:
-            u_g = u @ linear.weight  # (N, H, d_h)
-            scores.append(u_g @ hidden.transpose(1, 2) + (u @ (linear.bias + offset))[..., None])
-        weights = torch.cat(scores, dim=2).masked_fill(pad_mask[:, None, :], float("-inf")).softmax(dim=-1)
-        mean = torch.zeros_like(u)  # Σ_t w_t · token_t per head, (N, H, d)
-        for w_g, (hidden, linear, offset) in zip(weights.split([g[0].shape[1] for g in groups], dim=2), groups,
-                                                strict=True):
-            mean = mean + (w_g @ hidden) @ linear.weight.T + w_g.sum(dim=2, keepdim=True) * (linear.bias + offset)
-        ctx = torch.einsum("nhd,hed->nhe", mean, w_v) + b_v  # the weights sum to 1: b_v passes once
-        return self.out_proj(ctx.reshape(n, d))
+        w_o = self.out_proj.weight.view(d, h, dh)
+        # Every product of weights below is (d × d)-sized, computed once per call; the per-row work is one
+        # matrix product in and one out per group, plus ChunkedTokenPool.
+        out = self.out_proj.bias + torch.einsum("ohe,he->o", w_o, b_v)  # the weights sum to 1: b_v passes once
+        flat: list[torch.Tensor] = []
+        value_maps: list[tuple[torch.Tensor, torch.Tensor]] = []
+        for feats, first, second, offset in groups:
+            w2, c = second.weight, second.bias + offset  # token = w2 @ hidden + c
+            # score of head h: q_h · (W_k,h token) / √dh = u_h · hidden + s_h, q_h = W_q,h query + b_q,h
+            key = torch.cat([w_k @ w2, (w_k @ c)[..., None]], dim=2) * dh**-0.5  # (H, dh, d_h + 1)
+            u_s = (query @ torch.einsum("hed,hek->dhk", w_q, key).reshape(d, -1)
+                   + torch.einsum("he,hek->hk", b_q, key).reshape(-1)).view(n, h, -1)
+            flat += [feats, first.weight, first.bias, u_s[..., :-1], u_s[..., -1]]
+            # output of head h's value of the weighted mean token: W_o,h W_v,h (w2 pooled_h + mass_h c)
+            value_maps.append((torch.einsum("ohe,hek->hko", w_o, w_v @ w2).reshape(-1, d),
+                               torch.einsum("ohe,he->ho", w_o, w_v @ c)))
+        pooled_mass = ChunkedTokenPool.apply(pad_mask, len(groups), *flat)
+        for (to_out, mass_to_out), pooled, mass in zip(value_maps, pooled_mass[:len(groups)],
+                                                       pooled_mass[len(groups):], strict=True):
+            out = out + pooled.reshape(n, -1) @ to_out + mass @ mass_to_out
+        return out
+
+
+CHUNK_FLOATS = 2**18  # hidden activations per row chunk of ChunkedTokenPool (1 MiB of float32: in L2)
+
+
+class ChunkedTokenPool(torch.autograd.Function):
+    """The per-token part of the factored attention, chunk by chunk over rows, forward and backward.
+
+    Inputs: ``pad_mask`` (N, T) True = ignore, the number of groups G, then per group ``feats`` (N, T_g, F_g),
+    ``w1`` (d_h, F_g), ``b1`` (d_h,), ``u`` (N, H, d_h), ``s`` (N, H). With hidden = relu(feats w1ᵀ + b1),
+    scores_g = u · hidden + s, weights = softmax over every group's tokens (masked), it returns per group
+    ``pooled`` = weights_g @ hidden (N, H, d_h), then per group ``mass`` = Σ_t weights_g (N, H).
+
+    The hidden activations (N × T × d_h: 30 KB a row) are the only big tensors of the encoder. Autograd would
+    keep them for the backward pass and sweep them a dozen times in memory; here they live one chunk at a
+    time (:data:`CHUNK_FLOATS`) and the backward recomputes them, so every sweep hits the cache. Only the
+    weights (N × H × T) are kept. The gradients are those of the plain expression (tests/drl/test_attention.py).
+    """
+
+    @staticmethod
+    def _groups(args: tuple[torch.Tensor, ...], n_groups: int) -> list[tuple[torch.Tensor, ...]]:
+        return [tuple(args[5 * g:5 * g + 5]) for g in range(n_groups)]
+
+    @staticmethod
+    def _hidden(feats: torch.Tensor, w1: torch.Tensor, b1: torch.Tensor) -> torch.Tensor:
+        c, t, f = feats.shape
+        return torch.addmm(b1, feats.reshape(c * t, f), w1.t()).relu_().view(c, t, -1)
+
+    @staticmethod
+    def _chunk(n: int, tokens: int, width: int) -> int:
+        return max(1, CHUNK_FLOATS // max(1, tokens * width))
+
+    @staticmethod
+    def forward(ctx: Any, pad_mask: torch.Tensor, n_groups: int, *args: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        groups = ChunkedTokenPool._groups(args, n_groups)
+        sizes = [g[0].shape[1] for g in groups]
+        n, heads = pad_mask.shape[0], groups[0][3].shape[1]
+        weights = groups[0][3].new_empty((n, heads, sum(sizes)))
+        pooled = [u.new_empty(u.shape) for _, _, _, u, _ in groups]
+        step = ChunkedTokenPool._chunk(n, sum(sizes), groups[0][1].shape[0])
+        for i in range(0, n, step):
+            j = min(i + step, n)
+            hs = [ChunkedTokenPool._hidden(f[i:j], w1, b1) for f, w1, b1, _, _ in groups]
+            scores = torch.cat([torch.baddbmm(s[i:j, :, None], u[i:j], hid.transpose(1, 2))
+                                for hid, (_, _, _, u, s) in zip(hs, groups, strict=True)], dim=2)
+            w = torch.softmax(scores.masked_fill_(pad_mask[i:j, None, :], float("-inf")), dim=-1)
+            weights[i:j] = w
+            for g, (hid, w_g) in enumerate(zip(hs, w.split(sizes, dim=2), strict=True)):
+                pooled[g][i:j] = torch.bmm(w_g, hid)
+        masses = [w_g.sum(dim=2) for w_g in weights.split(sizes, dim=2)]
+        ctx.n_groups = n_groups
+        ctx.save_for_backward(weights, *args)
+        return (*pooled, *masses)
+
+    @staticmethod
+    def backward(ctx: Any, *grads: torch.Tensor) -> tuple[torch.Tensor | None, ...]:
+        weights, *args = ctx.saved_tensors
+        G = ctx.n_groups
+        groups = ChunkedTokenPool._groups(tuple(args), G)
+        g_pooled, g_mass = grads[:G], grads[G:]
+        sizes = [g[0].shape[1] for g in groups]
+        n = weights.shape[0]
+        g_w1 = [torch.zeros_like(w1) for _, w1, _, _, _ in groups]
+        g_b1 = [torch.zeros_like(b1) for _, _, b1, _, _ in groups]
+        g_u = [torch.empty_like(u) for _, _, _, u, _ in groups]
+        g_s = [torch.empty_like(s) for _, _, _, _, s in groups]
+        step = ChunkedTokenPool._chunk(n, sum(sizes), groups[0][1].shape[0])
+        for i in range(0, n, step):
+            j = min(i + step, n)
+            hs = [ChunkedTokenPool._hidden(f[i:j], w1, b1) for f, w1, b1, _, _ in groups]
+            w = weights[i:j]
+            # d/d weights of pooled = w @ hidden and of mass = Σ w; then through the softmax
+            g_w = torch.cat([torch.baddbmm(gm[i:j, :, None], gp[i:j], hid.transpose(1, 2))
+                             for hid, gp, gm in zip(hs, g_pooled, g_mass, strict=True)], dim=2)
+            g_scores = w * (g_w - (g_w * w).sum(dim=2, keepdim=True))
+            for g, (hid, w_g, gs_g) in enumerate(zip(hs, w.split(sizes, dim=2), g_scores.split(sizes, dim=2),
+                                                     strict=True)):
+                f, _, _, u, _ = groups[g]
+                g_s[g][i:j] = gs_g.sum(dim=2)
+                g_u[g][i:j] = torch.bmm(gs_g, hid)
+                # hidden feeds the scores (through u) and the pooled mean (through w): one product for both
+                g_h = torch.bmm(torch.cat([gs_g, w_g], dim=1).transpose(1, 2), torch.cat([u[i:j], g_pooled[g][i:j]], 1))
+                g_h = torch.ops.aten.threshold_backward(g_h, hid, 0.0)  # relu: no gradient where it was cut
+                g_w1[g].addmm_(g_h.reshape(-1, g_h.shape[2]).t(), f[i:j].reshape(-1, f.shape[2]))
+                g_b1[g] += g_h.sum(dim=(0, 1))
+        out: list[torch.Tensor | None] = [None, None]
+        for g in range(G):
+            out += [None, g_w1[g], g_b1[g], g_u[g], g_s[g]]
+        return tuple(out)
 
 
 class AttentionEncoder(nn.Module):
@@ -157,7 +259,7 @@ class AttentionEncoder(nn.Module):
         q = self.query_net(query)
         # Token = second layer of its kind's MLP (linear) + type embedding: given to the attention in that
         # factored form (TokenAttention.forward_factored), so no (N, T, d) token tensor is ever built.
-        groups = [(net[0](x).relu_(), net[2], self.type_embed.weight[i])
+        groups = [(x, net[0], net[2], self.type_embed.weight[i])
                   for i, (net, x) in enumerate(((self.wpt_net, wpt), (self.vp_net, vp)))]
         # A row with every token masked (an idle slot) would give NaN from the softmax: attend over
         # everything there and zero its context instead.

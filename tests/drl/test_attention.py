@@ -107,9 +107,15 @@ def test_any_number_of_vertiport_tokens() -> None:
         split_observation(torch.zeros(2, VP_SLICE.start + 4))
 
 
-def test_factored_attention_is_the_plain_attention() -> None:
-    """The encoder never builds the (N, T, d) tokens (keys and values are linear in them); its output and
-    gradients are those of the plain computation that does, masked tokens and idle rows included."""
+@pytest.mark.parametrize("chunk_floats", [None, 2 * 31 * 32], ids=["one-chunk", "chunks-of-2-rows"])
+def test_factored_attention_is_the_plain_attention(chunk_floats, monkeypatch) -> None:
+    """The encoder never builds the (N, T, d) tokens (keys and values are linear in them) and runs the
+    per-token part in row chunks, recomputed in the backward pass; its output and gradients are those of the
+    plain computation that builds every token, masked tokens and idle rows included."""
+    import agent_client.drl.attention as attention
+
+    if chunk_floats is not None:
+        monkeypatch.setattr(attention, "CHUNK_FLOATS", chunk_floats)  # 7 rows: 4 chunks, the last one short
     torch.manual_seed(0)
     enc = AttentionEncoder(embed_dim=32, num_heads=4, hidden_dim=32)
     x = torch.cat([_obs(6), torch.zeros(1, OBS_DIM)])
