@@ -113,32 +113,51 @@ class TokenAttention(nn.Module):
         to every score of a head and drops out of the softmax. What is left per token (the first layer, the
         scores, the weighted mean) runs in row chunks that stay in cache (:class:`ChunkedTokenPool`).
         """
-        n, d = query.shape
+        n = query.shape[0]
+        const, maps = self._folded(groups)
+        flat: list[torch.Tensor] = []
+        for (feats, first, _, _), (query_map, query_bias, _, _) in zip(groups, maps, strict=True):
+            u_s = torch.addmm(query_bias, query, query_map).view(n, self.num_heads, -1)
+            flat += [feats, first.weight, first.bias, u_s[..., :-1], u_s[..., -1]]
+        pooled_mass = ChunkedTokenPool.apply(pad_mask, len(groups), *flat)
+        out = const
+        for (_, _, to_out, mass_to_out), pooled, mass in zip(maps, pooled_mass[:len(groups)],
+                                                             pooled_mass[len(groups):], strict=True):
+            out = out + pooled.reshape(n, -1) @ to_out + mass @ mass_to_out
+        return out
+
+    def _folded(self, groups: list[tuple[torch.Tensor, nn.Linear, nn.Linear, torch.Tensor]]) -> tuple[Any, list]:
+        """The products of weights :meth:`forward_factored` needs: the output constant and, per group, the
+        map from the query embedding to (u, s) and the maps of the pooled hidden vectors and masses to the
+        output. (d × d)-sized, so they cost the same for 1 row as for 2,048; without gradients (acting,
+        evaluation) they are kept until a weight changes (its version counter moves)."""
+        key = None
+        if not torch.is_grad_enabled():
+            tensors = [*self.parameters(), *(t for _, _, second, offset in groups
+                                            for t in (second.weight, second.bias, offset))]
+            key = tuple((id(t if t._base is None else t._base), t._version) for t in tensors)  # offset: a view
+            if getattr(self, "_fold_cache", (None,))[0] == key:
+                return self._fold_cache[1]
+        d = self.q_proj.in_features
         h, dh = self.num_heads, self.head_dim
         w_q, b_q = self.q_proj.weight.view(h, dh, d), self.q_proj.bias.view(h, dh)
         w_k, w_v = self.kv_proj.weight.view(2, h, dh, d).unbind(0)  # (H, dh, d) each
         b_v = self.kv_proj.bias[d:].view(h, dh)
         w_o = self.out_proj.weight.view(d, h, dh)
-        # Every product of weights below is (d × d)-sized, computed once per call; the per-row work is one
-        # matrix product in and one out per group, plus ChunkedTokenPool.
-        out = self.out_proj.bias + torch.einsum("ohe,he->o", w_o, b_v)  # the weights sum to 1: b_v passes once
-        flat: list[torch.Tensor] = []
-        value_maps: list[tuple[torch.Tensor, torch.Tensor]] = []
-        for feats, first, second, offset in groups:
+        const = self.out_proj.bias + torch.einsum("ohe,he->o", w_o, b_v)  # the weights sum to 1: b_v passes once
+        maps = []
+        for _, _, second, offset in groups:
             w2, c = second.weight, second.bias + offset  # token = w2 @ hidden + c
             # score of head h: q_h · (W_k,h token) / √dh = u_h · hidden + s_h, q_h = W_q,h query + b_q,h
-            key = torch.cat([w_k @ w2, (w_k @ c)[..., None]], dim=2) * dh**-0.5  # (H, dh, d_h + 1)
-            u_s = (query @ torch.einsum("hed,hek->dhk", w_q, key).reshape(d, -1)
-                   + torch.einsum("he,hek->hk", b_q, key).reshape(-1)).view(n, h, -1)
-            flat += [feats, first.weight, first.bias, u_s[..., :-1], u_s[..., -1]]
+            key_map = torch.cat([w_k @ w2, (w_k @ c)[..., None]], dim=2) * dh**-0.5  # (H, dh, d_h + 1)
             # output of head h's value of the weighted mean token: W_o,h W_v,h (w2 pooled_h + mass_h c)
-            value_maps.append((torch.einsum("ohe,hek->hko", w_o, w_v @ w2).reshape(-1, d),
-                               torch.einsum("ohe,he->ho", w_o, w_v @ c)))
-        pooled_mass = ChunkedTokenPool.apply(pad_mask, len(groups), *flat)
-        for (to_out, mass_to_out), pooled, mass in zip(value_maps, pooled_mass[:len(groups)],
-                                                       pooled_mass[len(groups):], strict=True):
-            out = out + pooled.reshape(n, -1) @ to_out + mass @ mass_to_out
-        return out
+            maps.append((torch.einsum("hed,hek->dhk", w_q, key_map).reshape(d, -1),
+                         torch.einsum("he,hek->hk", b_q, key_map).reshape(-1),
+                         torch.einsum("ohe,hek->hko", w_o, w_v @ w2).reshape(-1, d),
+                         torch.einsum("ohe,he->ho", w_o, w_v @ c)))
+        if key is not None:
+            self._fold_cache = (key, (const, maps))
+        return const, maps
 
 
 CHUNK_FLOATS = 2**18  # hidden activations per row chunk of ChunkedTokenPool (1 MiB of float32: in L2)
