@@ -129,10 +129,11 @@ class TokenAttention(nn.Module):
     def _folded(self, groups: list[tuple[torch.Tensor, nn.Linear, nn.Linear, torch.Tensor]]) -> tuple[Any, list]:
         """The products of weights :meth:`forward_factored` needs: the output constant and, per group, the
         map from the query embedding to (u, s) and the maps of the pooled hidden vectors and masses to the
-        output. (d × d)-sized, so they cost the same for 1 row as for 2,048; without gradients (acting,
-        evaluation) they are kept until a weight changes (its version counter moves)."""
+        output. (d × d)-sized, so they cost the same for 1 row as for 2,048; in eval mode without gradients
+        (a loaded agent acting) they are kept until a weight changes (its version counter moves: every
+        in-place update does, except torch's fused optimisers, which the learners do not use)."""
         key = None
-        if not torch.is_grad_enabled():
+        if not self.training and not torch.is_grad_enabled():
             tensors = [*self.parameters(), *(t for _, _, second, offset in groups
                                             for t in (second.weight, second.bias, offset))]
             key = tuple((id(t if t._base is None else t._base), t._version) for t in tensors)  # offset: a view

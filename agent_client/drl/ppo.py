@@ -147,9 +147,10 @@ class PPO:
         self.reset_optimizers()
 
     def reset_optimizers(self) -> None:
-        # fused: one kernel per optimiser step instead of a dozen per parameter (the same Adam)
+        # foreach: a few kernels per optimiser step instead of a dozen per parameter (the same Adam; not
+        # fused=True: that does not move the weights' version counters, which attention._folded relies on)
         self.optimizer = torch.optim.Adam(self.net.parameters(), lr=self.args.learning_rate, eps=self.args.adam_eps,
-                                          fused=True)
+                                          foreach=True)
 
     @property
     def policy(self) -> ActorCritic:

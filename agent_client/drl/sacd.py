@@ -184,11 +184,12 @@ class SACD:
 
     def reset_optimizers(self) -> None:
         a = self.args
-        # fused: one kernel per optimiser step instead of a dozen per parameter (the same Adam)
+        # foreach: a few kernels per optimiser step instead of a dozen per parameter (the same Adam; not
+        # fused=True: that does not move the weights' version counters, which attention._folded relies on)
         self.q_optimizer = torch.optim.Adam(list(self.qf1.parameters()) + list(self.qf2.parameters()), lr=a.q_lr,
-                                            eps=a.adam_eps, fused=True)
-        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=a.policy_lr, eps=a.adam_eps, fused=True)
-        self.alpha_optimizer = torch.optim.Adam([self.log_alpha], lr=a.alpha_lr, eps=a.adam_eps, fused=True)
+                                            eps=a.adam_eps, foreach=True)
+        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=a.policy_lr, eps=a.adam_eps, foreach=True)
+        self.alpha_optimizer = torch.optim.Adam([self.log_alpha], lr=a.alpha_lr, eps=a.adam_eps, foreach=True)
 
     def _sync_targets(self) -> None:
         self.qf1_target.load_state_dict(self.qf1.state_dict())

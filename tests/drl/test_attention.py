@@ -138,7 +138,7 @@ def test_folded_weights_follow_every_weight_change() -> None:
     """Without gradients the folded weight products are kept between calls; a step of any weight (in place,
     as optimisers, Polyak averaging and load_state_dict do) must be seen by the next call."""
     torch.manual_seed(0)
-    enc = AttentionEncoder(embed_dim=16, num_heads=2, hidden_dim=32)
+    enc = AttentionEncoder(embed_dim=16, num_heads=2, hidden_dim=32).eval()
     x = _obs()
     for p in enc.parameters():
         with torch.no_grad():
