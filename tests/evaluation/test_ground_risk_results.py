@@ -111,6 +111,13 @@ def test_a_city_outside_new_york_is_refused_or_flown_over_an_explicit_zero_popul
     assert len(lines) == 1 and lines[0].startswith("aamcm eval: error: ground risk is on but no population covers")
     assert "--zero-population" in lines[0] and "Traceback" not in p.stderr
     assert not (tmp_path / "refused" / "results.json").exists()
+    # the sim server refuses it the same way, at start-up (loopback only)
+    from sim_server.launch import free_port
+
+    p = _cli("sim", "--sim-id", "s1", "--task", "T5", "--scenario", str(city), "--listen",
+             f"tcp/127.0.0.1:{free_port()}", "--exit-at-end")
+    assert p.returncode == 2, p.stderr
+    assert p.stderr.strip().splitlines()[-1].startswith("aamcm sim: error: ground risk is on but no population")
     # T3 has no ground risk: the same scenario flies
     p = _cli(*common[:2], "T3", *common[3:], "--no-figures", "--out", str(tmp_path / "t3"))
     assert p.returncode == 0, p.stderr
