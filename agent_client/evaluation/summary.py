@@ -86,12 +86,13 @@ def records_to_columns(records: Sequence[dict[str, Any]]) -> dict[str, np.ndarra
 
 
 def ground_risk_figures(term: np.ndarray, days: np.ndarray, pc: np.ndarray, flight_s: np.ndarray,
-                        modelled: bool) -> dict[str, Any]:
+                        modelled: bool, windows: int | None = None) -> dict[str, Any]:
     """The ground-risk fields of one agent's block: ``p_casualty`` (the headline, over falls), ``falls``
     (how many came down, and their expected casualty events per 3-h window and per flight-hour, in all and
     per fall state) and ``landed`` (the P_c of flights that reached a vertiport, if they had fallen there).
-    Every P_c figure is None when ground risk was not ``modelled``."""
-    n_windows = max(1, len(np.unique(days))) if len(days) else 1
+    Every P_c figure is None when ground risk was not ``modelled``. ``windows``: how many windows were flown
+    (default: the distinct ``days`` of these flights)."""
+    n_windows = windows or (max(1, len(np.unique(days))) if len(days) else 1)
     flight_h = float(flight_s.sum()) / 3600.0
 
     def figure(value: float) -> float | None:
@@ -152,9 +153,10 @@ def ground_risk_block(task: str, config: dict[str, Any] | None = None,
     else:
         setting = ((config or {}).get("ground_risk") or {}).get("raster", "auto")
         zero = setting == "zero"
+        described = ("ZERO population (asked for explicitly): nobody on the ground, every P_c is 0" if zero
+                     else f"ground_risk.raster = {setting}")
         block.update({"population": "zero" if zero else None, "source": setting, "zero_population": zero,
-                      "description": "ZERO population (asked for explicitly): nobody on the ground, every P_c "
-                                     "is 0" if zero else f"ground_risk.raster = {setting}"})
+                      "description": described})
     return block
 
 
@@ -174,10 +176,10 @@ def population_note(doc: dict[str, Any]) -> str | None:
 
 
 def summarize_columns(cols: dict[str, np.ndarray], n_boot: int = 1000, seed: int = 0,
-                      modelled: bool = True) -> dict[str, Any]:
+                      modelled: bool = True, windows: int | None = None) -> dict[str, Any]:
     """The results.json block of one agent from per-flight columns (see :data:`COLUMN_KEYS`; ``terminal`` holds
     indices into TERMINAL_STATES, ``day`` the resampling group); ``modelled``: whether ground risk was, else
-    every P_c figure is None."""
+    every P_c figure is None; ``windows``: how many windows (traffic days) were flown."""
     term = np.asarray(cols["terminal"], dtype=int)
     days = np.asarray(cols["day"])
     out: dict[str, Any] = {"flights": int(len(term)), "terminal": {}}
@@ -185,7 +187,7 @@ def summarize_columns(cols: dict[str, np.ndarray], n_boot: int = 1000, seed: int
         out["terminal"][name] = bootstrap_interval(term == k, days, n_boot, seed + k)
     out["reached_vertiport"] = bootstrap_interval(np.isin(term, REACHED_VERTIPORT), days, n_boot, seed + 99)
     out.update(ground_risk_figures(term, days, np.asarray(cols["p_casualty"], dtype=float),
-                                   np.asarray(cols["time_in_flight_s"], dtype=float), modelled))
+                                   np.asarray(cols["time_in_flight_s"], dtype=float), modelled, windows))
 
     def mean(key: str) -> float:
         a = np.asarray(cols[key], dtype=float)
@@ -198,9 +200,9 @@ def summarize_columns(cols: dict[str, np.ndarray], n_boot: int = 1000, seed: int
 
 
 def summarize_agent(records: Sequence[dict[str, Any]], n_boot: int = 1000, seed: int = 0,
-                    modelled: bool = True) -> dict[str, Any]:
+                    modelled: bool = True, windows: int | None = None) -> dict[str, Any]:
     """The results.json block of one agent from its flight records (each with ``day`` and ``terminal``)."""
-    return summarize_columns(records_to_columns(records), n_boot, seed, modelled)
+    return summarize_columns(records_to_columns(records), n_boot, seed, modelled, windows)
 
 
 def results_document(
@@ -227,8 +229,8 @@ def results_document(
         "days": days,
         "energy_kwh": [float(energy_kwh[0]), float(energy_kwh[1])],
         "seed": seed,
-        "agents": {a: (summarize_columns(r, n_boot, modelled=modelled) if isinstance(r, dict)
-                       else summarize_agent(r, n_boot, modelled=modelled))
+        "agents": {a: (summarize_columns(r, n_boot, modelled=modelled, windows=days) if isinstance(r, dict)
+                       else summarize_agent(r, n_boot, modelled=modelled, windows=days))
                    for a, r in per_agent.items()},
         "wall_time_s": round(float(wall_time_s), 3),
         "ground_risk": gr,
