@@ -42,6 +42,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                                                                          "%(default)s)")
     p.add_argument("--workers", default=None, metavar="W", help="worker processes (default: the CPU count)")
     p.add_argument("--seed", default="0", metavar="S", help="run seed shared by all agents (default: %(default)s)")
+    p.add_argument("--baseline", default=None, metavar="AGENT",
+                   help="agent the paired differences are taken against (default: heuristic if flown, else the "
+                        "first agent)")
     p.add_argument("--out", default="out/eval", metavar="DIR", help="output folder (default: %(default)s)")
     p.add_argument("--scenario", default="nyc", metavar="NAME|PATH", help="scenario (default: %(default)s)")
     p.add_argument("--zero-population", action="store_true",
@@ -120,8 +123,14 @@ def parse_args(args: argparse.Namespace) -> dict[str, Any]:
     zero = bool(getattr(args, "zero_population", False))
     cfg = build_config(task, scenario=args.scenario, zero_population=zero)
     population = population_summary(cfg, scenario)  # refuses, here, a T5 scenario that no population covers
+    if getattr(args, "baseline", None) is not None:
+        baseline = args.baseline.strip()
+        if baseline not in agents:
+            raise ValueError(f"--baseline {baseline!r} is not one of --agents ({', '.join(agents)})")
+    else:
+        baseline = "heuristic" if "heuristic" in agents else agents[0]
     return {"task": task, "days": days, "workers": workers, "seed": seed, "energy": energy, "window_h": window_h,
-            "chunk": chunk, "agents": agents, "scenario": args.scenario, "out": Path(args.out),
+            "chunk": chunk, "agents": agents, "baseline": baseline, "scenario": args.scenario, "out": Path(args.out),
             "zero_population": zero, "ground_risk": ground_risk_block(task, cfg.to_dict(), population)}
 
 
@@ -290,14 +299,20 @@ def evaluate(opts: dict[str, Any], show_progress: bool = True, figures: bool = T
         counts = np.zeros((days, len(TERMINAL_STATES)), dtype=np.int64)
         np.add.at(counts, (c["day"], c["terminal"].astype(np.int64)), 1)
         per_day[agent] = counts.tolist()
-    comparisons = {}
-    base = agents[0]
-    for agent in agents[1:]:
+    comparisons, comparisons_loc = {}, {}
+    base = opts["baseline"]
+    loc = TERMINAL_STATES.index("loss_of_control")
+    for agent in agents:
+        if agent == base:
+            continue
         ra = np.isin(cols[agent]["terminal"], REACHED_VERTIPORT)
         rb = np.isin(cols[base]["terminal"], REACHED_VERTIPORT)
         comparisons[f"{agent} − {base}"] = bootstrap_difference(ra, cols[agent]["day"], rb, cols[base]["day"])
+        comparisons_loc[f"{agent} − {base}"] = bootstrap_difference(
+            cols[agent]["terminal"] == loc, cols[agent]["day"], cols[base]["terminal"] == loc, cols[base]["day"])
     extra = {"scenario": opts["scenario"], "workers": opts["workers"], "chunk_days": chunk, "fleet": fleet,
-             "window_h": window_h, "hazard_placement": "busiest", "n_boot": 1000, "comparisons": comparisons,
+             "window_h": window_h, "hazard_placement": "busiest", "n_boot": 1000, "baseline": base,
+             "comparisons": comparisons, "comparisons_loss_of_control": comparisons_loc,
              "per_day_terminal_counts": per_day, "day0_hazards": hazards}
     if "ground_risk" in opts:
         extra["ground_risk"] = opts["ground_risk"]

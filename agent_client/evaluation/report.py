@@ -111,10 +111,12 @@ def results_markdown(doc: dict[str, Any]) -> str:
         f"{doc['agents'][a]['time_in_flight_s'] / 60:.1f}" for a in agents) + " |")
     lines.append("| reward / flight | " + " | ".join(
         f"{doc['agents'][a].get('reward_per_flight', 0.0):.3f}" for a in agents) + " |")
-    comps = doc.get("comparisons", {})
-    if comps:
-        lines += ["", "Paired differences in *reached a vertiport* (same days resampled for both agents):", ""]
-        for key, iv in comps.items():
-            lines.append(f"- {key}: {100 * iv['mean']:+.1f} points [{100 * iv['lo']:+.1f}, {100 * iv['hi']:+.1f}]")
+    for field, what in (("comparisons", "reached a vertiport"), ("comparisons_loss_of_control", "loss of control")):
+        comps = doc.get(field, {})
+        if comps:
+            lines += ["", f"Paired differences in *{what}* (same days resampled for both agents, ±2σ):", ""]
+            for key, iv in comps.items():
+                lines.append(f"- {key}: {100 * iv['mean']:+.1f} points [{100 * iv['lo']:+.1f}, "
+                             f"{100 * iv['hi']:+.1f}]")
     lines += ["", "Interval form (mean [lo, hi]):", "", terminal_table(doc), ""]
     return "\n".join(lines)

@@ -79,6 +79,11 @@ def test_eval_is_reproducible_and_writes_its_files(tmp_path: Path) -> None:
             assert iv["lo"] <= iv["mean"] <= iv["hi"]
     assert a["agents"]["heuristic"]["reached_vertiport"]["mean"] > a["agents"]["nominal"]["reached_vertiport"]["mean"]
     assert a["agents"]["nominal"]["actions_per_flight"] == 0.0
+    # paired differences are taken against the paper's heuristic when it is flown, for reached and LOC
+    assert a["baseline"] == "heuristic" and list(a["comparisons"]) == ["nominal − heuristic"]
+    diff = a["comparisons"]["nominal − heuristic"]
+    assert diff["lo"] <= diff["mean"] <= diff["hi"] and diff["mean"] < 0
+    assert list(a["comparisons_loss_of_control"]) == ["nominal − heuristic"]
     out = tmp_path / "a"
     on_disk = json.loads((out / "results.json").read_text())
     assert on_disk["agents"] == a["agents"]
@@ -136,6 +141,7 @@ def test_argument_helpers() -> None:
     (["--days", "0"], "--days must be >= 1"),
     (["--workers", "0"], "--workers must be >= 1"),
     (["--task", "T9"], "unknown task 'T9'"),
+    (["--agents", "nominal,heuristic", "--baseline", "heuristic-plus"], "--baseline 'heuristic-plus' is not one of"),
 ])
 def test_bad_arguments_exit_2_with_a_reason(tmp_path: Path, argv: list[str], needle: str) -> None:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
