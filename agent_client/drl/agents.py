@@ -2,9 +2,10 @@
 
 ``--kind sacd-a:PATH`` loads ``PATH``: a ``best.pt`` written by ``aamcm train``, a task folder holding one, or a
 run folder (the ``best.pt`` of its last curriculum task that has one). ``--kind sacd-a`` with no path loads the
-policy shipped in the package, ``agent_client/drl/policies/<kind>.pt`` (:func:`shipped_policy`). It acts greedily (the most probable action) on the normalised observation, every aircraft of a batch in
-one forward pass. The training loop evaluates its current policy through the same class
-(:meth:`PolicyAgent.from_policy`), so what is evaluated while training is what is deployed.
+policy shipped in the package, ``agent_client/drl/policies/<kind>.pt`` (:func:`shipped_policy`). It acts
+greedily (the most probable action) on the normalised observation, every aircraft of a batch in one forward
+pass. The training loop evaluates its current policy through the same class (:meth:`PolicyAgent.from_policy`),
+so what is evaluated while training is what is deployed.
 
 An agent loaded from a checkpoint sets torch to one CPU thread (:data:`INFERENCE_THREADS`): its batches
 are a few hundred rows, where a second thread only waits, and the processes that load one (an

@@ -135,14 +135,14 @@ def test_factored_attention_is_the_plain_attention(chunk_floats, monkeypatch) ->
 
 
 def test_folded_weights_follow_every_weight_change() -> None:
-    """Without gradients the folded weight products are kept between calls; a step of any weight (in place,
+    """In eval mode without gradients the folded weight products are kept between calls; a step of any weight (in place,
     as optimisers, Polyak averaging and load_state_dict do) must be seen by the next call."""
     torch.manual_seed(0)
     enc = AttentionEncoder(embed_dim=16, num_heads=2, hidden_dim=32).eval()
     x = _obs()
     for p in enc.parameters():
         with torch.no_grad():
-            before = enc(x)
+            enc(x)  # fills the cache
             p.add_(0.05 * torch.randn_like(p))
             after = enc(x)
             torch.testing.assert_close(after, enc.forward_reference(x), rtol=1e-5, atol=1e-5)

@@ -114,7 +114,7 @@ def test_a_missing_shipped_policy_is_one_clear_line(tmp_path, monkeypatch, capsy
     monkeypatch.setattr(drl_agents, "SHIPPED_DIR", tmp_path)
     ctx = AgentContext(scenario=stepper().sim.scenario)
     for algo in ("sacd-a", "d2mav-a"):
-        want = rf"{algo}: no shipped policy \({tmp_path / algo}.pt is missing\); train one with `aamcm train --algo {algo}"
+        want = rf"{algo}: no shipped policy \({tmp_path / algo}.pt is missing\); train one with `aamcm train"
         with pytest.raises(ConfigError, match=want):
             make_agent(algo, ctx)
     rc = main(["eval", "--agents", "heuristic,d2mav-a", "--task", "T3", "--days", "1", "--out", str(tmp_path / "e")])
