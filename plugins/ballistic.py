@@ -35,8 +35,8 @@ Casualty probability (people assumed uniform in the 100 m bin of area A_bin):
 P_p = min(A_c / A_bin, 1) is the chance that one given person of the bin is inside the casualty area;
 P_c = 1 - (1 - P_p)^N is the chance of at least one casualty among the bin's N people.
 
-Population penalty (SPEC §4 δT_population): -log(1 + x/b) / log(1 + 1/b), x = P_c * P_p, b = 0.001,
-in [-1, 0]: 0 when nobody is at risk, -1 at x = 1.
+Population penalty (δT_population, docs/ground_risk.md#penalty-δt_population): -log(1 + x/b) / log(1 + 1/b),
+x = P_c * P_p, b = 0.001, in [-1, 0]: 0 when nobody is at risk, -1 at x = 1.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Loss-of-control plugin: degraded-navigation fields (SPEC §3).
+"""Loss-of-control plugin: degraded-navigation fields (docs/model.md#9-hazards).
 
 While an aircraft is within ``radius_m`` of a field's centre, at each decision step it draws
 β = |N(0, loc_beta_std²)| (half-normal) and loses control if P_H at its position exceeds β. Every slot

@@ -1,4 +1,4 @@
-"""aamcm wire protocol: the one source of truth for what travels over zenoh (SPEC §6).
+"""aamcm wire protocol: the one source of truth for what travels over zenoh (docs/protocol.md).
 
 - :mod:`protocol.keys`: key expressions (``aamcm/<sim>/ac/<acid>/state`` ...), builders and ``parse``.
 - :mod:`protocol.messages`: the message dataclasses, ``SCHEMA_VERSION``, ``ACTION_NAMES``.

@@ -1,4 +1,6 @@
-"""Key expressions of the aamcm wire (SPEC §6): builders for every key of one sim, and a parser.
+"""Key expressions of the aamcm wire: builders for every key of one sim, and a parser.
+
+The key space: docs/protocol.md#1-key-expressions.
 
 Layout, with ``<p>`` the prefix (default ``aamcm``; one or more chunks) and ``<sim>`` the sim id::
 

@@ -1,4 +1,4 @@
-"""The message types of the aamcm wire (SPEC §6): plain dataclasses, one per message kind.
+"""The message types of the aamcm wire (docs/protocol.md#3-messages-generated): plain dataclasses, one per message kind.
 
 These classes carry no wire details; :mod:`protocol.codec` turns them into msgpack maps and back and
 :mod:`protocol.validation` checks them. Every field is documented with its type and unit here and in
@@ -54,7 +54,7 @@ EVENT_KINDS: tuple[str, ...] = (
 """``Event.kind``."""
 
 N_REWARD_TERMS = len(REWARD_TERMS)
-"""Columns of ``Outcome.terms``: the reward terms of SPEC §4 in the order of ``REWARD_TERMS`` (energy,
+"""Columns of ``Outcome.terms``: the reward terms of docs/model.md#11-reward in the order of ``REWARD_TERMS`` (energy,
 hazard, vertiport, population, step, action)."""
 
 LatLon = tuple[float, float]

@@ -1,8 +1,8 @@
 """zenoh session configuration shared by every aamcm process (the only module of ``protocol`` that imports
 zenoh).
 
-Rules (SPEC §6): multicast scouting is always off, endpoints are explicit, publishers of states and
-actions use ``CongestionControl.BLOCK``. ``make_config`` builds a ``zenoh.Config`` that follows them;
+Rules (docs/protocol.md#10-zenoh-settings): multicast scouting is always off, endpoints are explicit, publishers
+of states and actions use ``CongestionControl.BLOCK``. ``make_config`` builds a ``zenoh.Config`` that follows them;
 ``add_zenoh_args`` adds the shared command-line flags and ``config_from_args`` turns them into a config.
 
 A note on topology, checked on zenoh 1.10 over loopback: peers do not forward data between two other
@@ -108,7 +108,7 @@ def add_zenoh_args(parser: argparse.ArgumentParser, *, mode_alias: bool | None =
     ``--zenoh-mode`` (alias ``--mode``) and ``--zenoh-config`` to ``parser`` and return it.
 
     The parsed values land in ``args.listen``, ``args.connect``, ``args.zenoh_mode`` and
-    ``args.zenoh_config``. ``aamcm sim`` already owns ``--mode`` (lockstep|fast|realtime, SPEC §9), so the
+    ``args.zenoh_config``. ``aamcm sim`` already owns ``--mode`` (lockstep|fast|realtime, docs/cli.md#aamcm-sim), so the
     ``--mode`` alias is added only when ``mode_alias`` is true, or when it is None (default) and the
     parser has no ``--mode`` yet: add the stepping ``--mode`` first, or pass ``mode_alias=False``.
     """

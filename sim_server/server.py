@@ -1,4 +1,4 @@
-"""The simulator process: the pure core (:mod:`sim_server.core`) behind zenoh (SPEC §6, docs/protocol.md).
+"""The simulator process: the pure core (:mod:`sim_server.core`) behind zenoh (docs/protocol.md).
 
 One thread owns the simulation. zenoh callbacks only put ``(what, key, payload)`` on an inbox queue, so
 every message, control query and liveliness change is handled in order by the main loop, between or

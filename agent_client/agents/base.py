@@ -22,9 +22,9 @@ from sim_server.core.scenario import Scenario
 class ObservationBatch:
     """What an agent sees at one decision step, for ``n`` aircraft.
 
-    ``obs`` is the raw SPEC §4 vector (``sim_server.core.features``); ``xy`` the ownship position in the
-    scenario's local plane [m] (from the published lat/lon); ``flights`` the flight ids (a new flight id
-    on an aircraft id means a new flight).
+    ``obs`` is the raw observation vector (``sim_server.core.features``, docs/model.md#12-observation); ``xy`` the
+    ownship position in the scenario's local plane [m] (from the published lat/lon); ``flights`` the flight ids (a new
+    flight id on an aircraft id means a new flight).
     """
 
     step: int

@@ -1,4 +1,7 @@
-"""``aamcm agent``: an agent host process; ``aamcm agent swap``: switch a running host's agent (SPEC §9)."""
+"""``aamcm agent``: an agent host process; ``aamcm agent swap``: switch a running host's agent.
+
+The flags: docs/cli.md#aamcm-agent.
+"""
 
 from __future__ import annotations
 

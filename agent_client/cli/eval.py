@@ -1,4 +1,4 @@
-"""``aamcm eval``: the paper's evaluation protocol (SPEC §7, §9) for several agents, in parallel.
+"""``aamcm eval``: the paper's evaluation protocol (docs/evaluation.md#the-protocol) for several agents, in parallel.
 
 Day *i* of a run is ``EpisodeSpec(seed, i)`` for every agent: the same traffic day (flights, initial
 energies, batteries, wind, the no-fly zone), with the loss-of-control field static where the most nominal
@@ -6,8 +6,8 @@ traffic crosses (``hazards.placement = busiest``) and a fleet of 100 (≤100 air
 agent are cut into chunks; a worker process (``multiprocessing``, ``spawn``) flies one chunk as ONE
 batched :class:`~sim_server.core.simulation.Simulation` of several episodes (the core steps a batch of
 episodes together, much faster than one at a time; episodes never interact, so the chunking changes no
-number). Writes under ``--out``: ``results.json`` (SPEC §10), ``results.csv``, ``results.md``,
-``terminal_states.png`` and ``tracks_day0.png``.
+number). Writes under ``--out``: ``results.json`` (docs/evaluation.md#the-results-document), ``results.csv``,
+``results.md``, ``terminal_states.png`` and ``tracks_day0.png``.
 """
 
 from __future__ import annotations

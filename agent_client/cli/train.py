@@ -1,4 +1,4 @@
-"""``aamcm train``: curriculum training of SACD-A or D2MAV-A (SPEC §5, §9); see ``docs/training.md``.
+"""``aamcm train``: curriculum training of SACD-A or D2MAV-A (docs/cli.md#aamcm-train); see ``docs/training.md``.
 
 Nothing here imports torch: arguments are checked first, and a bad one exits 2 at once.
 """

@@ -1,4 +1,4 @@
-"""The attention encoder shared by SACD-A and D2MAV-A (SPEC §5).
+"""The attention encoder shared by SACD-A and D2MAV-A (docs/training.md#the-networks).
 
 The normalised 128-vector (``sim_server.core.features.normalise``) is split, with the slices declared next
 to the feature table, into

@@ -1,7 +1,7 @@
 """Experience from the core for the learners: one :class:`Simulation` of several episodes stepped together.
 
-Parameter sharing (SPEC §5): every flying aircraft of every episode is one row of the same policy batch,
-and every aircraft's transition goes to the same learner. A transition of slot ``s`` at decision step t is
+Parameter sharing (docs/agents.md#sacd-a-and-d2mav-a): every flying aircraft of every episode is one row of the same
+policy batch, and every aircraft's transition goes to the same learner. A transition of slot ``s`` at decision step t is
 
     (obs_t[s], a_t[s], r_t[s], obs_{t+1}[s], done[s], truncated[s])
 

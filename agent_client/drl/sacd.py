@@ -1,4 +1,6 @@
-"""SACD-A: soft actor-critic for discrete actions (Christodoulou 2019) with the attention encoder (SPEC §5).
+"""SACD-A: soft actor-critic for discrete actions (Christodoulou 2019) with the attention encoder.
+
+The networks: docs/training.md#the-networks.
 
 Reads top to bottom: the hyper-parameters (:class:`Args`), the networks (an actor and twin soft-Q critics,
 each with its own :class:`~agent_client.drl.attention.AttentionEncoder`), the replay buffer, and the learner
@@ -68,7 +70,8 @@ class Args:
     tau: float = 0.005
     """Polyak coefficient of the target critics, applied every update (Haarnoja et al. 2018)"""
     target_entropy_scale: float = 0.98
-    """target entropy = scale · log |A| (Christodoulou 2019, SPEC §5)"""
+    """target entropy = scale · log |A|
+    (Christodoulou 2019; docs/training.md#hyper-parameters-and-where-they-come-from)"""
     autotune: bool = True
     """tune the entropy temperature α automatically"""
     alpha_init: float = 0.01

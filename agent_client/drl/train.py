@@ -1,4 +1,6 @@
-"""Curriculum training of SACD-A or D2MAV-A (SPEC §5, paper §Experiment setup), behind ``aamcm train``.
+"""Curriculum training of SACD-A or D2MAV-A (paper §Experiment setup), behind ``aamcm train``.
+
+The schedule and its choices: docs/training.md#curriculum-evaluation-and-checkpoints.
 
 For each task of the curriculum (T1 → T5 by default) the learner runs ``iterations`` training iterations on
 a :class:`~agent_client.drl.experience.FleetStepper` of ``episodes`` parallel episodes drawn from

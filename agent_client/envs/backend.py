@@ -1,8 +1,8 @@
 """Where the envs' simulation runs: a small :class:`Backend` protocol and the in-process :class:`LocalBackend`.
 
-A backend speaks in *frames*, the batched fast path of SPEC §6: after every reset or step it returns the
-flights that must act next (their raw observations and structured fields, one row each) together with
-the per-flight results of the step just taken, rows aligned with the actions that were sent. The envs
+A backend speaks in *frames*, the batched fast path of the wire (docs/protocol.md#1-key-expressions): after every reset
+or step it returns the flights that must act next (their raw observations and structured fields, one row each) together
+with the per-flight results of the step just taken, rows aligned with the actions that were sent. The envs
 (single-aircraft, multi-aircraft, batched) are thin shells around any backend, so a run over zenoh in
 lockstep (a remote backend) and a run in-process give the same numbers for the same seed.
 

@@ -38,7 +38,8 @@ _DOC = """Multi-aircraft contingency management (PettingZoo ``ParallelEnv``): ev
     flown for one window (3 h by default). Each *flight* (one leg of one aircraft, id ``"AC012.3"`` =
     aircraft 12, leg 3) is an agent from its departure until its terminal state; then it leaves
     ``agents`` and never returns, while aircraft departing on their next legs appear as new agents.
-    Hazards, energy, wind and ground risk follow the curriculum task (``T1`` .. ``T5``, SPEC §4).
+    Hazards, energy, wind and ground risk follow the curriculum task (``T1`` .. ``T5``,
+    docs/model.md#1-curriculum-tasks).
 
     ## Action Space
 
@@ -50,14 +51,14 @@ _DOC = """Multi-aircraft contingency management (PettingZoo ``ParallelEnv``): ev
     ## Observation Space
 
     ``Box(-10, 10, (128,), float32)`` per agent (the same object for every agent): the ownship vector
-    s_t = O_t ‖ V_t ‖ h_t of SPEC §4, normalised as raw / scale and clipped to [-10, 10]. With
+    s_t = O_t ‖ V_t ‖ h_t of docs/model.md#12-observation, normalised as raw / scale and clipped to [-10, 10]. With
     ``normalise=False`` the raw vector in the units below, ``Box(-inf, inf, (128,), float32)``.
 
     {observation_table}
 
     ## Rewards
 
-    Per agent and step, the sum of the paper's terms {reward_terms} (SPEC §4: energy, hazard
+    Per agent and step, the sum of the paper's terms {reward_terms} (docs/model.md#11-reward: energy, hazard
     proximity, vertiport reached, population at risk, distance-shaped step cost, action penalty); the
     terms enabled depend on the task. ``infos[agent]["reward_terms"]`` gives each term by name.
     Agents that departed with this step get reward 0 and an empty info.

@@ -49,14 +49,14 @@ _DOC = """Single-aircraft contingency management (Gymnasium ``Env``): one ownshi
 
     ## Observation Space
 
-    ``Box(-10, 10, (128,), float32)``: the ownship vector s_t = O_t ‖ V_t ‖ h_t of SPEC §4,
+    ``Box(-10, 10, (128,), float32)``: the ownship vector s_t = O_t ‖ V_t ‖ h_t of docs/model.md#12-observation,
     normalised as raw / scale and clipped to [-10, 10] (``normalise=False``: raw, unbounded).
 
     {observation_table}
 
     ## Rewards
 
-    The ownship's per-step reward, the sum of the paper's terms {reward_terms} (SPEC §4), those of
+    The ownship's per-step reward, the sum of the paper's terms {reward_terms} (docs/model.md#11-reward), those of
     the task switched on; ``info["reward_terms"]`` gives them by name.
 
     ## Starting State

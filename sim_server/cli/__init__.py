@@ -1,4 +1,4 @@
-"""The ``aamcm`` command line: one console script, one module per subcommand (SPEC §9).
+"""The ``aamcm`` command line: one console script, one module per subcommand (docs/cli.md).
 
 Each subcommand module exposes ``add_parser(subparsers)`` and ``run(args) -> int``. Exit status: 0 on
 success, 2 on bad usage or bad input (one-line reason on stderr), 1 otherwise.
@@ -47,7 +47,7 @@ def _available() -> dict[str, object]:
 
 
 class _Parser(argparse.ArgumentParser):
-    """Bad usage: one line on stderr (``aamcm sim: error: ...``), exit status 2 (SPEC §9)."""
+    """Bad usage: one line on stderr (``aamcm sim: error: ...``), exit status 2 (docs/cli.md#conventions)."""
 
     def error(self, message: str) -> None:  # type: ignore[override]
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")

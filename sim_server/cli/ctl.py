@@ -1,4 +1,4 @@
-"""``aamcm ctl``: send one control verb to a running sim and print the reply (SPEC §9)."""
+"""``aamcm ctl``: send one control verb to a running sim and print the reply (docs/cli.md#aamcm-ctl)."""
 
 from __future__ import annotations
 

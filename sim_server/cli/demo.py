@@ -2,8 +2,8 @@
 
 By default the sim server and an agent host run as two processes talking zenoh on loopback (free ports,
 lockstep, batched frames), exactly as a distributed session would; ``--inprocess`` flies the same episode
-with the core in this process instead. Both write ``results.json`` (SPEC §10) and ``flights.json`` (every
-flight with its metrics and track) under ``--out``.
+with the core in this process instead. Both write ``results.json`` (docs/evaluation.md#the-results-document) and
+``flights.json`` (every flight with its metrics and track) under ``--out``.
 """
 
 from __future__ import annotations

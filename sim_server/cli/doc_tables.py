@@ -67,7 +67,8 @@ def _description(parser: argparse.ArgumentParser, action: argparse.Action) -> st
 def flag_table(parser: argparse.ArgumentParser) -> str:
     """One row per argument of ``parser`` (positionals first, as ``--help`` lists them; ``-h`` left out)."""
     rows = ["| flag | argument | what it does |", "|---|---|---|"]
-    actions = [a for a in parser._actions if a.help is not argparse.SUPPRESS and not isinstance(a, argparse._HelpAction)]
+    actions = [a for a in parser._actions
+               if a.help is not argparse.SUPPRESS and not isinstance(a, argparse._HelpAction)]
     actions.sort(key=lambda a: bool(a.option_strings))  # stable: positionals, then options in declared order
     for a in actions:
         if a.option_strings:

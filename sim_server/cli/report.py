@@ -1,4 +1,7 @@
-"""``aamcm report``: the SPEC §7 metrics table and figures of a recording, from the recording alone."""
+"""``aamcm report``: the metrics table and figures of a recording, from the recording alone.
+
+What it writes: docs/recording.md#reports.
+"""
 
 from __future__ import annotations
 

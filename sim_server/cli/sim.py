@@ -1,4 +1,4 @@
-"""``aamcm sim``: the simulator server process (SPEC §9; docs/protocol.md, docs/session.md)."""
+"""``aamcm sim``: the simulator server process (docs/cli.md#aamcm-sim; docs/protocol.md, docs/session.md)."""
 
 from __future__ import annotations
 

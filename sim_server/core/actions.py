@@ -1,4 +1,4 @@
-"""The discrete action set (SPEC §4) and the reroute command."""
+"""The discrete action set (docs/model.md#5-actions) and the reroute command."""
 
 from __future__ import annotations
 

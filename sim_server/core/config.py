@@ -1,4 +1,4 @@
-"""Configuration dataclasses for the core, one per component, defaults from SPEC §3–§4.
+"""Configuration dataclasses for the core, one per component, defaults as docs/model.md lists them.
 
 Every number of the world model and of the reward is here; a task (``tasks.py``) is a set of overrides.
 Configs are frozen; derive variants with :func:`dataclasses.replace` or :func:`with_overrides`.
@@ -47,7 +47,7 @@ class EnergyConfig:
 
 @dataclass(frozen=True)
 class HazardConfig:
-    """Loss-of-control fields and no-fly zones (SPEC §3)."""
+    """Loss-of-control fields and no-fly zones (docs/model.md#9-hazards)."""
 
     sigma_m: float = 269.023
     """Spread of the field P_H = exp(−d²/2σ²) [m]."""
@@ -118,7 +118,7 @@ class GroundRiskConfig:
 
 @dataclass(frozen=True)
 class RewardConfig:
-    """The paper's reward (SPEC §4) and which terms are on."""
+    """The paper's reward (docs/model.md#11-reward) and which terms are on."""
 
     energy_depleted: float = -2.0
     energy_low: float = -0.0015

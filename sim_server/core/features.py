@@ -1,4 +1,6 @@
-"""The ownship observation s_t = O_t || V_t || h_t (SPEC §4): names, units, order and normalisation.
+"""The ownship observation s_t = O_t || V_t || h_t: names, units, order and normalisation.
+
+What each feature means: docs/model.md#12-observation.
 
 This table is the one place the features are declared; the core builds the vector in this order, the
 wire protocol documents it from here, the Gym adapter derives its spaces from it and the agents index it

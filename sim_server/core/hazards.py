@@ -1,4 +1,4 @@
-"""Hazard regions and their field P_H(x, y) = exp(−d²/2σ²) (SPEC §3), per episode, vectorised.
+"""Hazard regions and their field P_H(x, y) = exp(−d²/2σ²) (docs/model.md#9-hazards), per episode, vectorised.
 
 The core owns the arrays; the loss_of_control and nofly plugins place, move and check them.
 """

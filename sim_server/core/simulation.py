@@ -629,7 +629,7 @@ class Simulation:
         return terms
 
     def _return_home_reward(self, s: np.ndarray) -> np.ndarray:
-        """δT_vertiport for a return to the departure vertiport (SPEC §4)."""
+        """δT_vertiport for a return to the departure vertiport (docs/model.md#11-reward)."""
         rc = self.config.reward
         st = self.state
         d = st.destination[s]

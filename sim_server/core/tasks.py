@@ -1,4 +1,6 @@
-"""Curriculum tasks T1–T5 (SPEC §4) as named configs: each adds terms and hazards to the one before."""
+"""Curriculum tasks T1–T5 as named configs: each adds terms and hazards to the one before.
+
+The table of tasks: docs/model.md#1-curriculum-tasks."""
 
 from __future__ import annotations
 

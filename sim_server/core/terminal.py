@@ -1,4 +1,4 @@
-"""Terminal states of a flight (SPEC §3): each flight ends in exactly one."""
+"""Terminal states of a flight (docs/model.md#6-terminal-states): each flight ends in exactly one."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Exports of a recording (SPEC §7): per-aircraft CSV, GeoJSON tracks, BlueSky ``.scn`` scenario.
+"""Exports of a recording (docs/recording.md#exports): per-aircraft CSV, GeoJSON tracks, BlueSky ``.scn`` scenario.
 
 - **CSV**: one row per aircraft per recorded step: ``step, t, acid, flight, lat, lon, alt, heading, tas,
   energy, p_casualty, mode`` (then ``gs, energy_rate, type, origin, destination, target, owner,

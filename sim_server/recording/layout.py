@@ -1,6 +1,6 @@
 """The layout of an aamcm recording (MCAP): channels, schemas, metadata names, key <-> channel mapping.
 
-One MCAP file holds everything a sim published on ``<p>/<sim>/**`` (SPEC §7):
+One MCAP file holds everything a sim published on ``<p>/<sim>/**`` (docs/recording.md#file-layout):
 
 - one **channel per message kind** — ``frame``, ``state``, ``action``, ``actions``, ``applied``,
   ``outcome``, ``events``, ``clock``, ``errors``, ``ctl`` (one per verb), liveliness ``server`` / ``host`` — with

@@ -1,9 +1,9 @@
-"""``aamcm report``: the SPEC §7 metrics and figures of a recording, from the recording alone.
+"""``aamcm report``: the metrics and figures (docs/recording.md#reports) of a recording, from the recording alone.
 
 Writes under the output folder:
 
-- ``results.json`` — the SPEC §10 document (``aamcm.results/1``): per agent (kind, or host with
-  ``by="host"``) the fraction of flights in each terminal state (mean and ±2σ, bootstrapped over
+- ``results.json`` — the results document (``aamcm.results/1``, docs/evaluation.md#the-results-document): per agent
+  (kind, or host with ``by="host"``) the fraction of flights in each terminal state (mean and ±2σ, bootstrapped over
   episodes when there are several, over flights otherwise), reached-a-vertiport, the ground-risk
   figures where ground risk was modelled (P_c per fall, expected casualty events per window and per
   flight-hour; null where it was not: docs/ground_risk.md), contingency actions and time in flight per

@@ -1,5 +1,5 @@
-"""Re-simulation check (SPEC §7): feed a recording's seed, config and applied actions to the core and
-confirm that it reproduces every recorded frame.
+"""Re-simulation check (docs/recording.md#what-verify-checks): feed a recording's seed, config and applied
+actions to the core and confirm that it reproduces every recorded frame.
 
 The recording is replayed **in file order** (the order the server published in):
 

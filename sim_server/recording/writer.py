@@ -1,4 +1,4 @@
-"""``Recorder``: write wire samples into a chunked MCAP file (SPEC §7).
+"""``Recorder``: write wire samples into a chunked MCAP file (docs/recording.md#making-a-recording).
 
     rec = Recorder("out/session.mcap", metadata={"config": cfg.to_dict(), "seed": 0, ...})
     rec.write(key, payload, sim_time_s, wall_time_ns)      # every sample, any thread

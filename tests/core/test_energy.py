@@ -1,4 +1,7 @@
-"""The linear energy model (SPEC §3) and the battery plugin: endurance, consumption, failures."""
+"""The linear energy model and the battery plugin: endurance, consumption, failures.
+
+The model: docs/model.md#7-energy-and-battery.
+"""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
-"""The hazard field P_H = exp(-d^2 / 2 sigma^2) (SPEC §3) on its own: values, several hazards, moving hazards,
-and the straight-path accumulation used by the return-home reward."""
+"""The hazard field P_H = exp(-d^2 / 2 sigma^2) (docs/model.md#9-hazards) on its own: values, several hazards,
+moving hazards, and the straight-path accumulation used by the return-home reward."""
 
 from __future__ import annotations
 

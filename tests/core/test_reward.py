@@ -1,4 +1,4 @@
-"""Every reward term (SPEC §4) on a constructed case, and which terms each curriculum task switches on.
+"""Every reward term (docs/model.md#11-reward) on a constructed case, and which terms each curriculum task switches on.
 
 terms columns: energy, hazard, vertiport, population, step (Omega), action (R(a)).
 """
@@ -242,7 +242,7 @@ def test_step_penalty_formula() -> None:
         tgt = int(st.target[0])
         rho = float(np.hypot(sim.vp_xy[tgt, 0] - st.x[0], sim.vp_xy[tgt, 1] - st.y[0]))
         assert r.terms[0, OMEGA] == pytest.approx(omega(rho), rel=1e-12)
-        assert -1e-4 < r.terms[0, OMEGA] < 0  # SPEC's sign: delta_step = -0.0001 makes it a penalty
+        assert -1e-4 < r.terms[0, OMEGA] < 0  # the documented sign: delta_step = -0.0001 makes it a penalty
 
 
 def test_step_penalty_beyond_d_max() -> None:
@@ -253,8 +253,8 @@ def test_step_penalty_beyond_d_max() -> None:
 
 
 def test_step_penalty_sign_follows_the_spec() -> None:
-    """SPEC §4: Omega = delta_step * exp(-4 rho / d_max) with delta_step = -0.0001, always <= 0. With that sign
-    its magnitude is largest at the destination (-1e-4) and falls to -1.8e-6 far away; the paper's printed
+    """docs/model.md#11-reward: Omega = delta_step * exp(-4 rho / d_max) with delta_step = -0.0001, always <= 0. With
+    that sign its magnitude is largest at the destination (-1e-4) and falls to -1.8e-6 far away; the paper's printed
     -delta_step would make it a bonus growing towards the destination (docs/model.md)."""
     far = make_sim("T1")
     park(far, x=-30000.0, y=-40000.0)

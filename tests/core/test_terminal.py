@@ -1,5 +1,5 @@
-"""Every terminal state (SPEC §3) reached by a constructed case; each flight ends in exactly one; the per-flight
-metrics (paper §Metrics) carry what the evaluation needs."""
+"""Every terminal state (docs/model.md#6-terminal-states) reached by a constructed case; each flight ends in
+exactly one; the per-flight metrics (paper §Metrics) carry what the evaluation needs."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
-"""The traffic generator (SPEC §3, UAMToolKit-like): reproducible days, fleet limits, turnaround, vehicle types,
-energy and speed ranges, gravity demand."""
+"""The traffic generator (docs/model.md#3-traffic, UAMToolKit-like): reproducible days, fleet limits, turnaround,
+vehicle types, energy and speed ranges, gravity demand."""
 
 from __future__ import annotations
 

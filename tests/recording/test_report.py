@@ -1,4 +1,4 @@
-"""``aamcm report``: the SPEC §7/§10 metrics and figures from a recording alone."""
+"""``aamcm report``: the metrics and figures of docs/recording.md#reports from a recording alone."""
 
 from __future__ import annotations
 
