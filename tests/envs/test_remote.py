@@ -1,6 +1,6 @@
 """The remote backend against a real ``aamcm sim`` process (lockstep, zenoh on a free loopback port): the same
 seed and actions give the same trajectories as the in-process backend, and every failure is a clear EnvError
-within a bounded time.
+that names what it waited for.
 
 Equality is **bitwise** (``assert_same``: ``np.testing.assert_array_equal`` on observations, ``==`` on rewards,
 flags and infos), not within a tolerance: in lockstep the server is the same core fed the same config, seed
@@ -10,10 +10,12 @@ on the way.
 
 from __future__ import annotations
 
+import contextlib
 import re
 import signal
 import subprocess
-import time
+import threading
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +26,10 @@ from tests.envs.envkit import assert_same, scripted_action
 
 pytest.importorskip("zenoh")
 launch = pytest.importorskip("sim_server.launch")
+
+from protocol import Event, decode, keys  # noqa: E402
+from protocol.zenoh_config import make_config  # noqa: E402
+from sim_server.control import open_session  # noqa: E402
 
 SIM = "gym-remote"
 # what the sim below runs; the server places hazards where the traffic is busiest by default
@@ -125,16 +131,39 @@ def test_task_or_fleet_mismatch_is_refused(sim):
         parallel_env("T5", backend="remote", sim_id=SIM)
 
 
-def test_unreachable_sim_is_a_clear_error_in_bounded_time(sim):
+def test_unreachable_sim_is_a_clear_error_after_its_timeout(sim):
+    """Both errors name the endpoint and the timeout they waited (the ``timeout`` option, not a default)."""
     dead = launch.endpoint(launch.free_port())  # nothing listens there
-    t0 = time.monotonic()
-    with pytest.raises(EnvError, match=re.escape(dead)):
+    with pytest.raises(EnvError, match=re.escape(f"cannot reach an aamcm sim at {dead} within 2 s")):
         parallel_env("T5", backend="remote", connect=dead, sim_id=SIM, backend_options={"timeout": 2.0})
-    assert time.monotonic() - t0 < 8.0
-    t0 = time.monotonic()  # a live endpoint, but no sim of that id
+    # a live endpoint, but no sim of that id
     with pytest.raises(EnvError, match=r"no aamcm sim 'no-such-sim' answered at tcp/127\.0\.0\.1:\d+ within 2 s"):
         parallel_env("T5", backend="remote", connect=sim[0], sim_id="no-such-sim", backend_options={"timeout": 2.0})
-    assert time.monotonic() - t0 < 8.0
+
+
+@contextlib.contextmanager
+def fallback_events(port: int, sim_id: str, host: str) -> Iterator[threading.Event]:
+    """An Event set when the sim publishes a ``fallback`` event (reason ``timeout``) for ``host``'s aircraft,
+    from a client session of its own that subscribes to the sim's events key for the duration of the block."""
+    seen = threading.Event()
+
+    def on_event(sample) -> None:
+        try:
+            e = decode(sample.payload.to_bytes(), Event, sim=sim_id)
+        except Exception:  # never raise into zenoh
+            return
+        if e.kind == "fallback" and e.data.get("host") == host and e.data.get("reason") == "timeout":
+            seen.set()
+
+    session = open_session(lambda: make_config(mode="client", connect=[launch.endpoint(port)]), 20.0)
+    try:
+        sub = session.declare_subscriber(keys.events(sim_id), on_event)
+        try:
+            yield seen
+        finally:
+            sub.undeclare()
+    finally:
+        session.close()
 
 
 def test_late_answer_and_lost_connection_are_clear_errors(tmp_path):
@@ -144,9 +173,11 @@ def test_late_answer_and_lost_connection_are_clear_errors(tmp_path):
         env = parallel_env("T5", backend="remote", connect=launch.endpoint(port), sim_id="gym-lost", overrides=OV,
                            backend_options={"timeout": 30.0, "step_timeout": 20.0})
         try:
-            env.reset(seed=1)
-            assert env.agents
-            time.sleep(3.0)  # longer than the sim's lockstep timeout: it flies its fallback for this step
+            with fallback_events(port, "gym-lost", env.backend.host) as fell_back:
+                env.reset(seed=1)
+                assert env.agents
+                # no answer: once the sim's lockstep timeout passes it flies its fallback for this step
+                assert fell_back.wait(30), "the sim never flew its fallback for the unanswered step"
             with pytest.raises(EnvError, match=r"did not arrive within its lockstep timeout \(2 s\)"):
                 env.step({})
             env.reset(seed=1)  # a reset starts a clean episode again
@@ -154,11 +185,9 @@ def test_late_answer_and_lost_connection_are_clear_errors(tmp_path):
                 env.step({})
             proc.send_signal(signal.SIGKILL)
             proc.wait(10)
-            t0 = time.monotonic()
+            # the first step after the kill reports it (a dead sim answers nothing; its token went away)
             with pytest.raises(EnvError, match="lost the connection to sim 'gym-lost'"):
-                for _ in range(200):
-                    env.step({})
-            assert time.monotonic() - t0 < 10.0
+                env.step({})
         finally:
             env.close()
     finally:

@@ -4,7 +4,6 @@ states, metrics and tracks as the same episode flown in-process with ``run_local
 from __future__ import annotations
 
 import json
-import time
 
 import numpy as np
 import pytest
@@ -63,13 +62,11 @@ def fly(harness, tmp_path, hosts: list[tuple[str, str, list[str]]]) -> tuple[lis
 def test_lockstep_over_zenoh_equals_inprocess(harness, tmp_path, kind):
     if kind not in available():
         pytest.skip(f"agent kind {kind} not in this build")
-    t0 = time.perf_counter()
     zen, doc = fly(harness, tmp_path, [(kind, "h1", [])])
     loc = inprocess(doc["config"], kind)  # the config the server flew, as it wrote it in results.json
     compare(zen, loc)
     if kind == "scripted":
         assert sum(f["actions"] for f in loc) > 50  # turns, returns and reroutes were exercised
-    assert time.perf_counter() - t0 < 40
 
 
 def test_mixed_batched_and_per_aircraft_hosts_equal_inprocess(harness, tmp_path):

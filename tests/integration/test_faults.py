@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 import signal
-import time
 
 import msgpack
 import numpy as np
@@ -120,5 +119,4 @@ def test_every_bad_message_rejected_and_counted(harness):
     k0 = w.ctl.call("info").data["step"]
     w.wait_for(lambda: w.ctl.call("info").data["step"] > k0, what="the server stepping on")
     assert sim.returncode is None
-    time.sleep(0.1)
     assert np.isfinite(w.ctl.call("info").data["t"])

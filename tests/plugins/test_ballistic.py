@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -33,11 +32,26 @@ def test_config_defaults():
         BallisticConfig(mass_kg=0.0)
 
 
-def test_build_time():
-    t0 = time.perf_counter()
-    BallisticTable(BallisticConfig())
-    elapsed = time.perf_counter() - t0
-    assert elapsed < 0.5, f"table build took {elapsed:.2f} s"
+def test_one_table_serves_every_simulation(monkeypatch):
+    """The table is built once per process, when the first ground-risk simulation is constructed, and never
+    while stepping: two T5 simulations flown for a few steps build it at most once between them. (How long one
+    build takes is measured by ``benchmarks/ballistic_table.py``, docs/performance.md.)"""
+    from tests.core.simkit import make_sim
+
+    builds = []
+    build = BallisticTable.__init__
+
+    def counting(self, config=None):
+        builds.append(config)
+        build(self, config)
+
+    monkeypatch.setattr(BallisticTable, "__init__", counting)
+    for seed in (0, 1):
+        sim = make_sim("T5", fleet=5, seed=seed)
+        for _ in range(3):
+            sim.step(None)  # no actions: every aircraft flies its plan
+        assert np.isfinite(sim.observe()).all()
+    assert len(builds) <= 1, builds
 
 
 @pytest.mark.parametrize(

@@ -128,8 +128,11 @@ def test_real_session_pub_sub_and_query():
         try:
             with zenoh.open(make_config(mode="client", connect=[ep])) as client:
                 sub = client.declare_subscriber(keys.clock(sim), lambda s: got.append(s.payload.to_bytes()))
-                time.sleep(0.3)
                 pub = server.declare_publisher(keys.clock(sim), **PUBLISHER_QOS)
+                deadline = time.monotonic() + 10  # samples put before the subscription reaches the server are lost
+                while not pub.matching_status.matching:
+                    assert time.monotonic() < deadline, "the client's subscription never reached the server"
+                    time.sleep(0.01)
                 from protocol import Clock
 
                 for i in range(3):

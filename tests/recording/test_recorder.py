@@ -186,6 +186,21 @@ while True:
 """
 
 
+def _wait_readable(path, *, at_least: int, writer: subprocess.Popen, timeout: float = 60.0) -> int:
+    """The number of messages readable in the file that ``writer`` is still writing, once it is ``at_least``."""
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            n = len(read_recording(path, validate_crcs=False).messages)
+        except RecordingError:
+            n = 0  # not even the header on disk yet
+        if n >= at_least:
+            return n
+        assert writer.poll() is None, "the writer died"
+        assert time.monotonic() < deadline, f"only {n} of {at_least} messages reached the disk in {timeout} s"
+        time.sleep(0.01)
+
+
 def test_recorder_killed_with_sigkill_leaves_a_readable_file(tmp_path):
     path = tmp_path / "killed.mcap"
     env = dict(os.environ, PYTHONPATH=str(ROOT))
@@ -194,13 +209,15 @@ def test_recorder_killed_with_sigkill_leaves_a_readable_file(tmp_path):
     try:
         assert p.stdout.readline().strip() == "ready"
         assert p.stdout.readline().strip() == "written"
-        time.sleep(0.2)
+        # the writer flushes on its own while it writes (every 50 ms of wall time, or a full 16 KiB chunk):
+        # wait until the file on disk holds the 300 messages written so far, then kill it mid-write
+        on_disk = _wait_readable(path, at_least=300, writer=p)
     finally:
         p.send_signal(signal.SIGKILL)
         p.wait(10)
     r = read_recording(path)
     assert not r.complete
-    assert len(r.messages) >= 300 - 40  # at most the last 50 ms (and one small chunk) are lost
+    assert len(r.messages) >= on_disk >= 300  # the kill loses nothing already flushed, only the open chunk
     assert r.meta(layout.META_RESET)
     first = decode(r.messages[0].payload)
     assert isinstance(first, Event) and first.kind == "reset"
