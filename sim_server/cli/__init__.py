@@ -30,10 +30,6 @@ SUBCOMMANDS = {
 }
 
 
-class UsageError(AamcmError):
-    """Bad usage or bad input: exit status 2."""
-
-
 def _available() -> dict[str, object]:
     mods = {}
     for name, path in SUBCOMMANDS.items():

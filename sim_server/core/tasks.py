@@ -19,15 +19,6 @@ from .errors import ConfigError
 
 TASKS = ("T1", "T2", "T3", "T4", "T5")
 
-TASK_DESCRIPTIONS = {
-    "T1": "reach the destination",
-    "T2": "T1 + reroute for low energy (energy penalties, battery failures)",
-    "T3": "T2 + loss-of-control fields and no-fly zones",
-    "T4": "T3 + wind",
-    "T5": "T4 + population ground risk",
-}
-
-
 def task_config(task: str = "T3", **overrides: Any) -> SimConfig:
     """The :class:`SimConfig` of a curriculum task, with optional dotted overrides."""
     task = task.upper()
