@@ -1,4 +1,6 @@
-"""Curriculum tasks T1–T5 (SPEC §4) as named configs: each adds terms and hazards to the one before."""
+"""Curriculum tasks T1–T5 as named configs: each adds terms and hazards to the one before.
+
+The table of tasks: docs/model.md#1-curriculum-tasks."""
 
 from __future__ import annotations
 
@@ -16,15 +18,6 @@ from .config import (
 from .errors import ConfigError
 
 TASKS = ("T1", "T2", "T3", "T4", "T5")
-
-TASK_DESCRIPTIONS = {
-    "T1": "reach the destination",
-    "T2": "T1 + reroute for low energy (energy penalties, battery failures)",
-    "T3": "T2 + loss-of-control fields and no-fly zones",
-    "T4": "T3 + wind",
-    "T5": "T4 + population ground risk",
-}
-
 
 def task_config(task: str = "T3", **overrides: Any) -> SimConfig:
     """The :class:`SimConfig` of a curriculum task, with optional dotted overrides."""
