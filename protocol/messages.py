@@ -1,4 +1,4 @@
-"""The message types of the aamcm wire (docs/protocol.md): one msgspec Struct per message kind, the schema.
+"""The wire's message types (docs/protocol.md#3-messages-generated): one msgspec Struct per kind, the schema.
 
 Each class is declared once, here: its fields with their types and constraints (``Annotated`` with
 ``msgspec.Meta``: ranges, patterns, lengths), and the rules that tie fields together (array shapes to the
@@ -70,7 +70,7 @@ EVENT_KINDS: tuple[str, ...] = (
 """``Event.kind``."""
 
 N_REWARD_TERMS = len(REWARD_TERMS)
-"""Columns of ``Outcome.terms``: the reward terms of SPEC §4 in the order of ``REWARD_TERMS`` (energy,
+"""Columns of ``Outcome.terms``: the reward terms of docs/model.md#11-reward in the order of ``REWARD_TERMS`` (energy,
 hazard, vertiport, population, step, action)."""
 
 LatLon = tuple[float, float]

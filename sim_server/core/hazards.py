@@ -1,4 +1,4 @@
-"""Hazard regions and their field P_H(x, y) = exp(−d²/2σ²) (docs/model.md), per episode.
+"""Hazard regions and their field P_H(x, y) = exp(−d²/2σ²) (docs/model.md#9-hazards), per episode.
 
 The core owns the arrays; the loss_of_control and nofly plugins place, move and check them. The field is
 evaluated by the compiled kernel (``kernel.field_at``), the same code the observation uses.
