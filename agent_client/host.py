@@ -24,6 +24,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from itertools import compress
 from typing import Any
 
 import zenoh
@@ -145,11 +146,12 @@ class AgentHost:
         self._last_step, self._last_t = step, t
 
     def _tell_spawns(self, ids: list[str], flights: list[str]) -> None:
-        new = [a for a, f in zip(ids, flights, strict=True) if self._seen.get(a) != f]
-        if new:
-            self.agent.on_spawn(new)
-            for a, f in zip(ids, flights, strict=True):
-                self._seen[a] = f
+        known = list(map(self._seen.get, ids))
+        if known == flights:  # the common step: nobody new
+            return
+        new = [a for a, f, k in zip(ids, flights, known, strict=True) if k != f]
+        self.agent.on_spawn(new)
+        self._seen.update(zip(ids, flights))
 
     def _mine(self, acid: str, owner: str | None, have_owner: bool) -> bool:
         if have_owner:
@@ -165,12 +167,13 @@ class AgentHost:
         with self._lock:
             self._new_step(frame.step, frame.t)
             owners = frame.owners
+            acids = frame.acids
             if owners is not None:
-                host = self.host
-                rows = [i for i, o in enumerate(owners) if o == host]
+                mine = list(map(self.host.__eq__, owners))
             else:
-                rows = [i for i, a in enumerate(frame.acids) if self._mine(a, None, False)]
-            self._owned = [frame.acids[i] for i in rows]
+                mine = [self._mine(a, None, False) for a in acids]
+            rows = list(compress(range(len(acids)), mine))
+            self._owned = acids if len(rows) == len(acids) else list(compress(acids, mine))
             if not rows:
                 return
             try:

@@ -8,6 +8,7 @@ core's: the round trip through WGS84 costs about 1e-8 m); vertiport ids become i
 from __future__ import annotations
 
 from collections.abc import Sequence
+from itertools import repeat
 
 import numpy as np
 
@@ -21,7 +22,7 @@ from .agents.base import AgentOutput, ObservationBatch
 def _vp_index(scenario: Scenario, ids: Sequence[str]) -> np.ndarray:
     idx = scenario.vertiport_index
     try:
-        return np.fromiter((idx[v] for v in ids), dtype=np.int64, count=len(ids))
+        return np.fromiter(map(idx.__getitem__, ids), dtype=np.int64, count=len(ids))
     except KeyError as e:
         raise ProtocolError("out_of_range", f"vertiport {e.args[0]!r} is not in scenario {scenario.name!r}") from None
 
@@ -51,19 +52,28 @@ class WireObservationBatch(ObservationBatch):
 def batch_from_frame(frame: Frame, rows: Sequence[int], scenario: Scenario) -> ObservationBatch:
     """The observation batch of rows ``rows`` of ``frame`` (in that order)."""
     r = np.asarray(rows, dtype=np.int64)
+    if len(r) == len(frame.acids) and (len(r) == 0 or (r[0] == 0 and (np.diff(r) == 1).all())):
+        pick = _whole  # every row, in order (one host flies them all): the columns themselves
+    else:
+        def pick(col: list[str]) -> list[str]:
+            return list(map(col.__getitem__, rows))
     return WireObservationBatch(
         lat=frame.lat[r],
         lon=frame.lon[r],
         scenario=scenario,
         step=frame.step,
         t=frame.t,
-        ids=[frame.acids[i] for i in rows],
-        flights=[frame.flights[i] for i in rows],
+        ids=pick(frame.acids),
+        flights=pick(frame.flights),
         obs=np.asarray(frame.obs[r]),
-        destination=_vp_index(scenario, [frame.destinations[i] for i in rows]),
-        origin=_vp_index(scenario, [frame.origins[i] for i in rows]),
-        target=_vp_index(scenario, [frame.targets[i] for i in rows]),
+        destination=_vp_index(scenario, pick(frame.destinations)),
+        origin=_vp_index(scenario, pick(frame.origins)),
+        target=_vp_index(scenario, pick(frame.targets)),
     )
+
+
+def _whole(col: list[str]) -> list[str]:
+    return list(col)
 
 
 def batch_from_states(states: Sequence[OwnshipState], scenario: Scenario) -> ObservationBatch:
@@ -99,10 +109,10 @@ def output_actions(out: AgentOutput, batch: ObservationBatch, host: str, scenari
     a = np.asarray(out.actions)
     if a.shape != (len(batch.ids),):
         raise ValueError(f"agent returned {a.shape} actions for {len(batch.ids)} aircraft")
-    acts = a.tolist()
     k, t = batch.step, batch.t
-    res = [Action(acid, k, int(v) if v is not None and v >= 0 else None, None, host, t)
-           for acid, v in zip(batch.ids, acts, strict=True)]
+    vals = np.where(a >= 0, a, None).tolist() if a.dtype.kind in "iu" else [
+        int(v) if v is not None and v >= 0 else None for v in a.tolist()]
+    res = list(map(Action, batch.ids, repeat(k), vals, repeat(None), repeat(host), repeat(t)))
     for i, r in out.reroutes.items():
         res[int(i)].reroute = wire_reroute(scenario, r)
     return res

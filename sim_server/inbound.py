@@ -9,9 +9,14 @@ from __future__ import annotations
 
 import logging
 
+from operator import attrgetter
+
 from protocol import N_ACTIONS, Action, ActionBatch, Event, ProtocolError, check_action, decode
 
 log = logging.getLogger("sim_server.server")
+
+_acid = attrgetter("acid")
+_reroute = attrgetter("reroute")
 
 _OWNER_FAULTS = frozenset({"out_of_range", "wrong_type", "non_finite", "oversized"})
 """Rejections that can only come from the owner answering the right step (checked after ownership and
@@ -28,8 +33,21 @@ class InboundMessages:
             self._reject(e, key)
             return
         host = batch.host
+        acts = batch.actions
         if batch.step == self._open and self._open is not None:
-            # fast path: plain actions (the codec checked their range) of aircraft this host owns this step
+            acids = list(map(_acid, acts))
+            pending = self._pending
+            if acids == self.rows_of(host) and not any(map(_reroute, acts)) and pending.keys().isdisjoint(acids):
+                # the common case, in bulk: a plain action (the codec checked its range) for every aircraft the
+                # host owns this step, in the frame's order; the same as taking them one by one below
+                pending.update(zip(acids, acts))
+                new = self._expect.intersection(acids).difference(self._answered)
+                self._answered |= new
+                self._missing -= len(new)
+                self.counters["actions_received"] += len(acids)
+                self.counters["actions_accepted"] += len(acids)
+                return
+            # plain actions of aircraft this host owns this step, one by one; the rest take the checked path
             owner = self._owner_k.get
             pending, expect, answered = self._pending, self._expect, self._answered
             n_ok = 0

@@ -31,6 +31,8 @@ import time
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from itertools import compress, repeat
+from operator import attrgetter
 from pathlib import Path
 from typing import Any
 
@@ -182,6 +184,10 @@ class SimServer(InboundMessages, ControlVerbs):
         self._open: int | None = None  # step whose actions are being collected
         self.episode = 0
         self._owner_k: dict[str, str | None] = {}
+        self._owners_key: tuple | None = None  # what the per-slot owner table was computed for
+        self._owner_rows = np.zeros(0, dtype=np.int64)
+        self._rows_of_host: dict[str, list[str]] = {}
+        self._hosts_k: list[str] = []
         self._expect: set[str] = set()
         self._answered: set[str] = set()
         self._pending: dict[str, Action] = {}
@@ -440,19 +446,48 @@ class SimServer(InboundMessages, ControlVerbs):
             self._recorder(key, payload, self.sim.t, wall)
 
     # ---------------------------------------------------------------- actions
+    def _slot_owners(self) -> np.ndarray:
+        """Per slot, the index of its owner in ``self._hosts_k`` (-1: none); computed again only when the
+        claims, the slots or the simulation change."""
+        own, sim = self.ownership, self.sim
+        key = (own.version, sim.state.n, id(sim))
+        if self._owners_key != key:
+            hosts = own.hosts
+            index = {h: i for i, h in enumerate(hosts)}
+            self._owner_of_slot = np.array([index.get(own.owner(a), -1) for a in sim.acids], dtype=np.int64)
+            self._hosts_k = hosts
+            self._host_names = np.array([*hosts, ""], dtype=object)  # index -1: "" (no owner)
+            self._host_values = np.array([*hosts, None], dtype=object)
+            self._owners_key = key
+        return self._owner_of_slot
+
+    def rows_of(self, host: str) -> list[str]:
+        """The aircraft ``host`` owns at the open step, in the order of the frame's rows."""
+        rows = self._rows_of_host.get(host)
+        if rows is None:
+            hosts = self._hosts_k
+            if host in hosts:
+                rows = list(compress(self._acids_k, (self._owner_rows == hosts.index(host)).tolist()))
+            else:
+                rows = []
+            self._rows_of_host[host] = rows
+        return rows
+
     def _publish_step(self) -> None:
         """Open step k: snapshot the owners, publish the frame, the subscribed states and the clock."""
         sim = self.sim
-        own = self.ownership
         frame, slots = self.frames.build()
-        owner_k = {a: own.owner(a) for a in frame.acids}
-        frame.owners = [o or "" for o in owner_k.values()]
+        acids = frame.acids
+        rows = self._slot_owners()[slots]  # owner (host index) of each row, -1 none
+        frame.owners = self._host_names[rows].tolist()
         frame.episode = self.episode
-        self._owner_k = owner_k
+        self._owner_k = dict(zip(acids, self._host_values[rows].tolist()))
+        self._owner_rows = rows
+        self._rows_of_host: dict[str, list[str]] = {}
         self._slots_k = slots
-        self._acids_k = frame.acids
-        alive = self.alive
-        self._expect = {a for a, o in owner_k.items() if o is not None and o in alive}
+        self._acids_k = acids
+        alive = np.array([h in self.alive for h in self._hosts_k] + [False])
+        self._expect = set(compress(acids, alive[rows].tolist()))
         self._answered: set[str] = set()
         self._missing = len(self._expect)
         self._pending: dict[str, Action] = {}
@@ -468,16 +503,14 @@ class SimServer(InboundMessages, ControlVerbs):
         self._t_open = now
         self._put(self.p_frame, encode(frame, self.sim_id, check=False))
         if self.opts.per_aircraft:
-            rows = []
-            for i, acid in enumerate(frame.acids):
-                if acid not in self._state_pubs:
-                    self._state_pub(acid)
-                if acid in self._state_matching:
-                    rows.append(i)
-            if rows:
-                for st in frame_states(frame, rows):
-                    acid = st.acid
-                    self._put(self._state_pubs[acid][0], encode(st, self.sim_id, check=False))
+            for acid in set(acids).difference(self._state_pubs):
+                self._state_pub(acid)
+            matching = self._state_matching
+            wanted = list(compress(range(len(acids)), map(matching.__contains__, acids)))
+            if wanted:
+                pubs = self._state_pubs
+                for st in frame_states(frame, wanted):
+                    self._put(pubs[st.acid][0], encode(st, self.sim_id, check=False))
         self._publish_clock()
         self._flush_events()
 
@@ -521,54 +554,48 @@ class SimServer(InboundMessages, ControlVerbs):
         k = sim.k
         slots = self._slots_k
         acids = self._acids_k
+        n = len(acids)
         actions = np.full(st.n, UNSET, dtype=np.int64)
         reroutes: dict[int, Any] = {}
-        wire: dict[str, Any] = {}
-        pending = self._pending
-        need: dict[str, list[int]] = {}
+        wire: dict[str, Any] = {}  # acid -> the wire reroute applied
+        flying = st.active[slots]  # a row deleted by the stack during the step is skipped
+        got = list(map(self._pending.get, acids))  # the Action of each row, or None
+        has = np.fromiter(map(bool, got), dtype=bool, count=n) & flying
+        if has.any():
+            mine = has.tolist()
+            taken = list(compress(got, mine))
+            vals = np.array(list(map(attrgetter("action"), taken)), dtype=float)  # None -> nan
+            actions[slots[has]] = np.where(np.isnan(vals), UNSET, vals).astype(np.int64)
+            for acid, r in zip(compress(acids, mine), map(attrgetter("reroute"), taken), strict=True):
+                if r is not None:  # rare: one per reroute
+                    reroutes[self._slot_of_row(acid)] = core_reroute(self.scenario, r)
+                    wire[acid] = r
+        missing = ~has & flying
         timeouts: list[str] = []
-        claim_of = self.ownership.claim_of
-        default_fb = self.opts.fallback
-        for i, acid in enumerate(acids):
-            slot = int(slots[i])
-            if not st.active[slot]:  # deleted by the stack during the step
-                continue
-            a = pending.get(acid)
-            if a is not None:
-                if a.action is not None:
-                    actions[slot] = a.action
-                if a.reroute is not None:
-                    reroutes[slot] = core_reroute(self.scenario, a.reroute)
-                    wire[acid] = a.reroute
-                continue
-            owner = self._owner_k.get(acid)
-            c = claim_of(owner) if owner is not None else None
-            fb = c.fallback if c is not None and c.fallback else default_fb
-            if fb != NO_ACTION_FALLBACK:
-                need.setdefault(fb, []).append(slot)
-            if acid in self._expect and acid not in self._answered:
-                timeouts.append(acid)
-        if need:
-            from agent_client.local import merge_output, observation_batch
+        if missing.any():
+            need = self._fallback_rows(missing)
+            if need:
+                from agent_client.local import merge_output, observation_batch
 
-            for fb, sl in need.items():
-                agent = self.fallback_agent(fb)
-                s_arr = np.asarray(sl, dtype=np.int64)
-                own: dict[int, Any] = {}
-                merge_output(actions, own, s_arr, agent.act(observation_batch(sim, s_arr)))
-                for slot, r in own.items():
-                    # apply the recorded (wire) form, so that a re-simulation from `applied` is exact
-                    w = wire[sim.acids[slot]] = wire_reroute(self.scenario, r)
-                    reroutes[slot] = core_reroute(self.scenario, w)
+                for fb, s_arr in need.items():
+                    agent = self.fallback_agent(fb)
+                    own: dict[int, Any] = {}
+                    merge_output(actions, own, s_arr, agent.act(observation_batch(sim, s_arr)))
+                    for slot, r in own.items():
+                        # apply the recorded (wire) form, so that a re-simulation from `applied` is exact
+                        w = wire[sim.acids[slot]] = wire_reroute(self.scenario, r)
+                        reroutes[slot] = core_reroute(self.scenario, w)
+            late = self._expect.difference(self._answered)
+            if late:
+                timeouts = [a for a in compress(acids, missing.tolist()) if a in late]
         self._report_fallbacks(timeouts)
         # what is applied, for recorders and the re-simulation check
-        items = []
-        for i, acid in enumerate(acids):
-            slot = int(slots[i])
-            if st.active[slot]:
-                v = int(actions[slot])
-                items.append(Action(acid=acid, step=k, action=None if v == UNSET else v, reroute=wire.get(acid),
-                                    host="server"))
+        live = flying.tolist()
+        ids = list(compress(acids, live))
+        a = actions[slots[flying]]
+        vals = np.where(a == UNSET, None, a).tolist()
+        rr = list(map(wire.get, ids)) if wire else repeat(None)
+        items = list(map(Action, ids, repeat(k), vals, rr, repeat("server")))
         self._put(self.p_applied,
                   encode(ActionBatch(host="server", step=k, t=sim.t, actions=items), self.sim_id, check=False))
         self._open = None
@@ -578,6 +605,22 @@ class SimServer(InboundMessages, ControlVerbs):
         if before is not None:
             self._put(self.p_outcome, encode(step_outcome(sim, res, before, self.episode), self.sim_id, check=False))
         self._after_step(res)
+
+    def _slot_of_row(self, acid: str) -> int:
+        return int(self._slots_k[self._acids_k.index(acid)])
+
+    def _fallback_rows(self, missing: np.ndarray) -> dict[str, np.ndarray]:
+        """The slots of the rows without an action (``missing``), by the fallback agent each gets (its
+        owner's claim, or the server's default); ``no_action`` needs none."""
+        default_fb = self.opts.fallback
+        need: dict[str, list[np.ndarray]] = {}
+        rows = self._owner_rows
+        for h in np.unique(rows[missing]).tolist():
+            c = self.ownership.claim_of(self._hosts_k[h]) if h >= 0 else None
+            fb = c.fallback if c is not None and c.fallback else default_fb
+            if fb != NO_ACTION_FALLBACK:
+                need.setdefault(fb, []).append(self._slots_k[missing & (rows == h)])
+        return {fb: np.sort(np.concatenate(parts)) for fb, parts in need.items()}
 
     def _outcome_wanted(self) -> bool:
         """Someone subscribes to ``outcome`` (a training env, a recorder): publish the step's Outcome."""
