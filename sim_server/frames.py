@@ -15,11 +15,15 @@ import numpy as np
 from protocol import Frame, Outcome, OwnshipState
 from protocol import Reroute as WireReroute
 from sim_server.core.actions import Reroute
+from sim_server.core.kernel import jit
 from sim_server.core.scenario import Scenario
 from sim_server.core.simulation import Simulation, StepResult
 from sim_server.core.state import MODE_HEADING
 from sim_server.core.terminal import TERMINAL_STATES
 from sim_server.core.vehicles import TYPE_NAMES
+
+_TYPE_NAMES = np.array(TYPE_NAMES, dtype=object)
+_MODE_NAMES = np.array(["route", "heading", "reroute"], dtype=object)
 
 SNAP_M = 1e-3
 """A reroute waypoint within this distance of a corridor node (or vertiport) is taken as that node [m]."""
@@ -32,6 +36,7 @@ class FrameBuilder:
         self.sim = sim
         self.routes = routes
         self.vids = sim.scenario.vertiport_ids
+        self._vid_names = np.array(self.vids, dtype=object)
         self.proj = sim.scenario.projection
         self._flight_names: dict[int, str] = {}
         self._n = -1
@@ -80,24 +85,23 @@ class FrameBuilder:
 
     def _positions(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """lat, lon of slots ``s``; also refreshes the geodetic copy of the routes that changed since the
-        last frame (one projection call for both)."""
+        last frame (their waypoints only: one projection call for both)."""
         st = self.sim.state
         n = len(s)
-        c = np.zeros(0, dtype=np.int64)
+        npts = 0
         if self.routes:
-            xy = st.route_xy[s]
-            changed = (st.route_n[s] != self._rn[s]) | np.any(xy != self._rxy[s], axis=(1, 2))
-            c = s[changed]
-        pts = st.route_xy[c]
-        x = np.concatenate([st.x[s], pts[..., 0].ravel()])
-        y = np.concatenate([st.y[s], pts[..., 1].ravel()])
+            c = np.empty(len(s), dtype=np.int64)
+            c = c[:_routes_changed(st.route_xy, st.route_n, self._rxy, self._rn, s, c)]
+            px, py = _waypoints_of(st.route_xy, st.route_n, c)
+            npts = len(px)
+            x = np.concatenate([st.x[s], px])
+            y = np.concatenate([st.y[s], py])
+        else:
+            x, y = st.x[s], st.y[s]
         lat, lon = self.proj.to_latlon(x, y)
         lat, lon = np.asarray(lat, dtype=np.float64).reshape(-1), np.asarray(lon, dtype=np.float64).reshape(-1)
-        if len(c):
-            self._rll[c, :, 0] = lat[n:].reshape(len(c), -1)
-            self._rll[c, :, 1] = lon[n:].reshape(len(c), -1)
-            self._rxy[c] = pts
-            self._rn[c] = st.route_n[c]
+        if npts:
+            _store_routes(st.route_xy, st.route_n, c, lat[n:], lon[n:], self._rxy, self._rn, self._rll)
         return lat[:n], lon[:n]
 
     def build(self, owners: list[str] | None = None) -> tuple[Frame, np.ndarray]:
@@ -112,24 +116,21 @@ class FrameBuilder:
         h = np.radians(st.hdg[s])
         tas = st.tas[s]
         gs = np.hypot(tas * np.sin(h) + st.wind_x[s], tas * np.cos(h) + st.wind_y[s])
-        vids = self.vids
-        tgt = st.target[s].tolist()
-        dst = st.destination[s].tolist()
-        heading = (st.mode[s] == MODE_HEADING).tolist()
-        modes = ["heading" if hm else ("reroute" if t != d else "route") for hm, t, d in zip(heading, tgt, dst,
-                                                                                             strict=True)]
+        vids = self._vid_names
+        tgt = st.target[s]
+        dst = st.destination[s]
+        # 0 route, 1 heading, 2 reroute (flying to another vertiport than planned)
+        modes = _MODE_NAMES[np.where(st.mode[s] == MODE_HEADING, 1, np.where(tgt != dst, 2, 0))].tolist()
         route_len = route_latlon = None
         if self.routes:
             ri, rn = st.route_i[s], st.route_n[s]
-            w = np.arange(st.route_capacity)
-            mask = (w[None, :] >= ri[:, None]) & (w[None, :] < rn[:, None])
             route_len = (rn - ri).astype(np.int32)
-            route_latlon = self._rll[s][mask]
+            route_latlon = _remaining(self._rll, ri, rn, s, int(route_len.sum()))
         acids = sim.acids
         frame = Frame(
             step=sim.k,
             t=sim.t,
-            acids=[acids[i] for i in s.tolist()],
+            acids=list(map(acids.__getitem__, s.tolist())),
             flights=self._flight_names_of(s),
             obs=obs,
             lat=lat,
@@ -141,16 +142,79 @@ class FrameBuilder:
             energy_kwh=st.energy[s],
             energy_rate_kw=st.power[s],
             p_casualty=st.p_casualty[s],
-            types=[TYPE_NAMES[v] for v in st.vtype[s].tolist()],
-            origins=[vids[v] for v in st.origin[s].tolist()],
-            destinations=[vids[v] for v in dst],
-            targets=[vids[v] for v in tgt],
+            types=_TYPE_NAMES[st.vtype[s]].tolist(),
+            origins=vids[st.origin[s]].tolist(),
+            destinations=vids[dst].tolist(),
+            targets=vids[tgt].tolist(),
             modes=modes,
             route_len=route_len,
             route_latlon=route_latlon,
             owners=owners,
         )
         return frame, s
+
+
+@jit
+def _routes_changed(route_xy, route_n, seen_xy, seen_n, slots, out):
+    """The slots whose route (its waypoints up to route_n) differs from the copy last projected; how many."""
+    m = 0
+    for s in slots:
+        n = route_n[s]
+        diff = n != seen_n[s]
+        w = 0
+        while not diff and w < n:
+            diff = route_xy[s, w, 0] != seen_xy[s, w, 0] or route_xy[s, w, 1] != seen_xy[s, w, 1]
+            w += 1
+        if diff:
+            out[m] = s
+            m += 1
+    return m
+
+
+@jit
+def _waypoints_of(route_xy, route_n, slots):
+    """The waypoints of the routes of ``slots``, one after the other: x, y."""
+    total = 0
+    for s in slots:
+        total += route_n[s]
+    x = np.empty(total)
+    y = np.empty(total)
+    k = 0
+    for s in slots:
+        for w in range(route_n[s]):
+            x[k] = route_xy[s, w, 0]
+            y[k] = route_xy[s, w, 1]
+            k += 1
+    return x, y
+
+
+@jit
+def _store_routes(route_xy, route_n, slots, lat, lon, seen_xy, seen_n, latlon):
+    """Keep the projected waypoints (and the plane copy they came from) of the routes of ``slots``."""
+    k = 0
+    for s in slots:
+        n = route_n[s]
+        for w in range(n):
+            seen_xy[s, w, 0] = route_xy[s, w, 0]
+            seen_xy[s, w, 1] = route_xy[s, w, 1]
+            latlon[s, w, 0] = lat[k]
+            latlon[s, w, 1] = lon[k]
+            k += 1
+        seen_n[s] = n
+
+
+@jit
+def _remaining(latlon, route_i, route_n, slots, total):
+    """The remaining waypoints (route_i .. route_n - 1) of ``slots``, one after the other, (total, 2)."""
+    out = np.empty((total, 2))
+    k = 0
+    for j in range(slots.size):
+        s = slots[j]
+        for w in range(route_i[j], route_n[j]):
+            out[k, 0] = latlon[s, w, 0]
+            out[k, 1] = latlon[s, w, 1]
+            k += 1
+    return out
 
 
 class BeforeStep(NamedTuple):

@@ -676,13 +676,13 @@ class SimServer(InboundMessages, ControlVerbs):
         st = sim.state
         n = len(sim.log)
         if n > self._n_logged:
-            proj = self.scenario.projection
-            for r in flight_records(sim, start=self._n_logged):
-                slot = sim.slot_of(r["aircraft"])
-                lat, lon = proj.to_latlon(st.x[slot], st.y[slot])
+            recs = flight_records(sim, start=self._n_logged)
+            slots = np.array([sim.slot_of(r["aircraft"]) for r in recs], dtype=np.int64)
+            lat, lon = self.scenario.projection.to_latlon(st.x[slots], st.y[slots])  # one call for all of them
+            for r, la, lo in zip(recs, np.atleast_1d(lat).tolist(), np.atleast_1d(lon).tolist(), strict=True):
                 self._event("terminal", acid=r["aircraft"], state=r["terminal"],
                             vertiport=r["terminal_vertiport"] if r["terminal"] in TERMINAL_STATES[:3] else None,
-                            lat=float(lat), lon=float(lon), **r)
+                            lat=la, lon=lo, **r)
             self._n_logged = n
         if len(sp):
             self._spawn_events(sp)
