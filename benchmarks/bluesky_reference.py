@@ -273,9 +273,11 @@ def measure_bluesky(
 
             step = bs.sim.step
             t0 = time.perf_counter()
+            c0 = time.process_time()
             for _ in range(n_steps):
                 step()
             wall_s = time.perf_counter() - t0
+            cpu_s = time.process_time() - c0
 
             sim_run = float(bs.sim.simt)
             if not math.isclose(sim_run, n_steps * dt, rel_tol=1e-9, abs_tol=1e-6):
@@ -299,6 +301,8 @@ def measure_bluesky(
         "wall_s": wall_s,
         "steps_per_s": n_steps / wall_s,
         "aircraft_s_per_s": n_aircraft * sim_run / wall_s,
+        "cpu_s": cpu_s,
+        "aircraft_s_per_cpu_s": n_aircraft * sim_run / cpu_s,
         "dt": dt,
         "steps": n_steps,
         "actype": actype,

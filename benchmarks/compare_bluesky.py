@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 
 from benchmarks.bluesky_reference import measure_bluesky_subprocess
@@ -26,16 +27,23 @@ def main() -> None:
     args = ap.parse_args()
     bs_runs = [measure_bluesky_subprocess(n_aircraft=100, sim_seconds=1800.0, dt=1.0) for _ in range(args.repeat)]
     bluesky = statistics.median(r["aircraft_s_per_s"] for r in bs_runs)
-    single = measure(1, args.hours)["aircraft_s_per_s"]
-    batched = measure(args.batch, args.hours)["aircraft_s_per_s"]
+    bluesky_cpu = statistics.median(r["aircraft_s_per_cpu_s"] for r in bs_runs)
+    single = measure(1, args.hours)
+    batched = measure(args.batch, args.hours)
     print(json.dumps({
         "bluesky_aircraft_s_per_s": round(bluesky),
         "bluesky_version": bs_runs[0]["bluesky_version"],
-        "aamcm_single_aircraft_s_per_s": single,
-        "aamcm_batched_aircraft_s_per_s": batched,
-        "ratio_single_vs_bluesky": round(single / bluesky, 2),
-        "ratio_batched_vs_bluesky": round(batched / bluesky, 2),
-        "targets": {"ratio_single": 10, "ratio_batched": 60},
+        "aamcm_single_aircraft_s_per_s": single["aircraft_s_per_s"],
+        "aamcm_batched_aircraft_s_per_s": batched["aircraft_s_per_s"],
+        "ratio_single_vs_bluesky": round(single["aircraft_s_per_s"] / bluesky, 2),
+        "ratio_batched_vs_bluesky": round(batched["aircraft_s_per_s"] / bluesky, 2),
+        # per CPU second of each process: what a machine that others share cannot take from the wall-clock rate
+        "cpu": {"bluesky": round(bluesky_cpu), "aamcm_single": single["aircraft_s_per_cpu_s"],
+                "aamcm_batched": batched["aircraft_s_per_cpu_s"],
+                "ratio_single": round(single["aircraft_s_per_cpu_s"] / bluesky_cpu, 2),
+                "ratio_batched": round(batched["aircraft_s_per_cpu_s"] / bluesky_cpu, 2)},
+        "load_average": round(os.getloadavg()[0], 2),
+        "targets": {"single": 1_500_000, "batched": 10_000_000, "ratio_single": 10, "ratio_batched": 60},
     }))
 
 
