@@ -1,17 +1,24 @@
 """The agent host process: runs one agent (any registered kind) for the aircraft it controls, over zenoh.
 
 A host waits for the sim server's liveliness token, asks ``info`` (scenario, task), declares its
-subscriptions, its swap queryable and its own liveliness token ``hosts/<host>``, then claims aircraft by
-pattern (``ctl/claim``). From then on, for every step the server publishes, it answers the rows that the
-frame names it the owner of with one ``ActionBatch`` on ``actions/<host>`` (batched, the default), or,
-with ``per_aircraft``, one ``Action`` on ``ac/<acid>/action`` for each ``ac/<acid>/state`` it owns.
+subscriptions, its swap queryable and its own liveliness token ``host/<host>/alive``, then claims aircraft by
+pattern (``host/<host>/ctl/claim``). From then on, for every step the server publishes, it answers the rows
+that the frame names it the owner of with one ``ActionBatch`` on ``host/<host>/actions`` (batched, the
+default), or, with ``per_aircraft``, one ``Action`` on ``host/<host>/ac/<acid>/action`` for each
+``ac/<acid>/state`` it owns. Everything it sends lies under its own ``host/<host>/`` (docs/deploy.md).
 Observations are rebuilt exactly as :mod:`agent_client.local` builds them from the core
 (:mod:`agent_client.wire`), so in lockstep the actions are the in-process ones.
 
 ``swap`` (a query on ``host/<host>/ctl/swap``) loads another agent kind and switches to it between two
 steps; the host publishes an ``agent_switch`` event with the sim time. A new episode (``reset`` event, or
-a step number going back) resets the agent. The host exits when the server's token goes away or on
-SIGINT/SIGTERM, releasing its aircraft first.
+a step number going back) resets the agent.
+
+The server is watched: its liveliness token going away, or no sample and no token for a few seconds,
+means it is lost (SIGKILL, a crash, a lost link). The host says so and waits; when a server with the same
+sim id is back it claims again and flies on, in the same process and session. After the server's own end
+(its ``info`` event ``window_end`` / ``stopped``, then its token going) or SIGINT/SIGTERM the host exits,
+releasing its aircraft first. The server's error reports about this host's messages (late actions,
+rejected ones) are shown as they come and summed up at the end.
 """
 
 from __future__ import annotations
@@ -32,6 +39,7 @@ from protocol import (
     ActionBatch,
     ControlReply,
     ErrorCounter,
+    ErrorReport,
     Event,
     Frame,
     Keys,
@@ -43,7 +51,7 @@ from protocol import (
     is_id,
 )
 from protocol.zenoh_config import BLOCK, make_config
-from sim_server.control import ControlClient, open_session
+from sim_server.control import ControlClient, ControlError, open_session
 from sim_server.core.errors import ConfigError
 from sim_server.core.scenario import load_scenario
 
@@ -69,6 +77,12 @@ class HostOptions:
     listen: list[str] = field(default_factory=list)
     prefix: str = "aamcm"
     server_timeout: float = 30.0
+    reconnect_timeout: float = 0.0
+    """How long to wait for a lost server to come back [s]; 0: for ever."""
+    lost_after: float = 3.0
+    """Quiet time [s] (no sample from the server) after which the host asks whether the server's token is there."""
+    health_file: str | None = None
+    """Touched about once a second while the host flies for a live server (a container healthcheck)."""
 
     def check(self) -> None:
         parse_kind(self.kind)
@@ -101,6 +115,13 @@ class AgentHost:
         self._lock = threading.RLock()
         self._stop = threading.Event()
         self._server_gone = threading.Event()
+        self._server_back = threading.Event()
+        self._server_ended = False  # the server's own end-of-episode / stop event was seen
+        self._last_heard = time.monotonic()
+        self.server_rejected: dict[str, int] = {}  # reason -> the server's count of this host's rejected messages
+        self.server_rejected_exact = False
+        self.server_late = 0
+        self._health_t = 0.0
         self._seen: dict[str, str] = {}  # acid -> flight id the agent was told about (on_spawn)
         self._last_step = -1
         self._last_t = 0.0
@@ -157,6 +178,7 @@ class AgentHost:
         return any(fnmatch.fnmatchcase(acid, p) for p in self.opts.patterns)
 
     def on_frame(self, key: str, payload: bytes) -> None:
+        self._last_heard = time.monotonic()
         try:
             frame = decode(payload, Frame, sim=self.sim_id, key=key, prefix=self.opts.prefix)
         except ProtocolError as e:
@@ -193,6 +215,7 @@ class AgentHost:
     def on_states(self, samples: list[tuple[str, bytes]]) -> None:
         """Per-aircraft states that have arrived, in order: each owned aircraft gets its ``Action`` on
         ``ac/<acid>/action``. The states of one step are acted on together (one ``act`` per step and burst)."""
+        self._last_heard = time.monotonic()
         good: list[tuple[str, OwnshipState]] = []
         for key, payload in samples:
             try:
@@ -234,7 +257,7 @@ class AgentHost:
             pub = self._action_pubs.get(a.acid)
             if pub is None:
                 pub = self._action_pubs[a.acid] = self._session.declare_publisher(
-                    self.keys.action(a.acid), congestion_control=BLOCK)
+                    self.keys.action(self.host, a.acid), congestion_control=BLOCK)
             pub.put(encode(a, self.sim_id, check=False))
             self.counters["actions"] += 1
 
@@ -257,13 +280,21 @@ class AgentHost:
                 log.exception("host %s: handling states", self.host)
 
     def on_event(self, key: str, payload: bytes) -> None:
+        self._last_heard = time.monotonic()
         try:
             ev = decode(payload, Event, sim=self.sim_id, key=key, prefix=self.opts.prefix)
         except ProtocolError as e:
             self._reject(e, key)
             return
+        if ev.kind == "info" and ev.data.get("what") in ("window_end", "stopped"):
+            self._server_ended = True  # its token going away next is the server's own exit, not a loss
+            mine = (ev.data.get("hosts") or {}).get(self.host)
+            if isinstance(mine, dict):
+                self._take_counts(mine)
+            return
         if ev.kind != "reset":
             return
+        self._server_ended = False
         with self._lock:
             scen, task = ev.data.get("scenario"), ev.data.get("task")
             if isinstance(scen, str) and isinstance(task, str) and (scen != self._scenario_name or task != self.task):
@@ -271,6 +302,22 @@ class AgentHost:
                 self.agent = self._new_agent(self.kind)
             self._reset_agent()
             self._last_step = -1
+
+    def on_server_error(self, key: str, payload: bytes) -> None:
+        """An ErrorReport of the server: those about this host's messages are shown and counted."""
+        try:
+            rep = decode(payload, ErrorReport, sim=self.sim_id, key=key, prefix=self.opts.prefix)
+        except ProtocolError as e:
+            self._reject(e, key)
+            return
+        if not rep.key.startswith(f"{self._base}/host/{self.host}/"):
+            return
+        with self._lock:
+            if rep.count <= self.server_rejected.get(rep.reason, 0):
+                return
+            self.server_rejected[rep.reason] = rep.count
+        self.out(f"host {self.host}: the server rejected {rep.count} of this host's messages as {rep.reason} so far "
+                 f"(latest at step {rep.step}: {rep.detail})")
 
     def swap(self, kind: str) -> dict[str, Any]:
         """Load agent ``kind`` and switch to it before the next step; returns the reply data."""
@@ -321,12 +368,15 @@ class AgentHost:
         return cb
 
     def run(self) -> int:
+        """Fly until stopped (signal), until the server ends its run, or until a lost server has not come back
+        within ``reconnect_timeout``; returns 0 (1 when it gave up on a lost server)."""
         if threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
                 signal.signal(sig, lambda *_: self._stop.set())
         o = self.opts
         self._session = None
         t0 = time.monotonic()
+        rc = 0
         with open_session(lambda: make_config(mode=o.zenoh_mode, connect=o.connect, listen=o.listen,
                                               config_file=o.zenoh_config), o.server_timeout) as session:
             decl: list[Any] = []
@@ -336,44 +386,25 @@ class AgentHost:
                 info = ctl.call("info").data
                 self._context(str(info["scenario"]), str(info["task"]))
                 self.agent = self._new_agent(self.kind)
-                self._session = session
-                k = self.keys
-                self._p_actions = session.declare_publisher(k.actions(self.host), congestion_control=BLOCK)
-                self._p_events = session.declare_publisher(k.events(), congestion_control=BLOCK)
-                self._p_errors = session.declare_publisher(k.errors(), congestion_control=BLOCK)
-                decl += [self._p_actions, self._p_events, self._p_errors]
-                if o.per_aircraft:
-                    pats = o.patterns
-                    keys = [k.state(p) for p in pats] if all(_literal(p) for p in pats) else [k.all_states()]
-                    for key in keys:  # a channel drained by a worker: bursts of states are acted on together
-                        sub = session.declare_subscriber(key, zenoh.handlers.FifoChannel(1 << 16))
-                        decl.append(sub)
-                        threading.Thread(target=self._drain_states, args=(sub,), daemon=True,
-                                         name=f"states-{key}").start()
-                else:
-                    decl.append(session.declare_subscriber(k.frame(), self._guard(self.on_frame)))
-                decl.append(session.declare_subscriber(k.events(), self._guard(self.on_event)))
-                decl.append(session.declare_queryable(k.swap(self.host), self.on_swap_query))
-
-                def on_server(sample: zenoh.Sample) -> None:
-                    if sample.kind == zenoh.SampleKind.DELETE:
-                        self._server_gone.set()
-
-                decl.append(session.liveliness().declare_subscriber(k.server_token(), on_server))
-                decl.append(session.liveliness().declare_token(k.host_token(self.host)))
-                args: dict[str, Any] = {"host": self.host, "patterns": list(o.patterns), "kind": self.kind,
-                                        "subscribes": "states" if o.per_aircraft else "frame"}
-                if o.fallback:
-                    args["fallback"] = o.fallback
-                rep = ctl.call("claim", args)
-                n = len(rep.data.get("aircraft", []))
-                self.out(f"host {self.host}: agent {self.kind}, claimed {','.join(o.patterns)} ({n} aircraft) on sim "
-                         f"{self.sim_id}, {'per-aircraft keys' if o.per_aircraft else 'batched frames'}")
-                while not self._stop.is_set() and not self._server_gone.is_set():
-                    self._stop.wait(0.2)
-                if self._server_gone.is_set():
-                    self.out(f"host {self.host}: the sim server went away; stopping")
-                elif not self._server_gone.is_set():
+                self._declare(session, decl)
+                while not self._stop.is_set():
+                    self._join(ctl, info)
+                    why = self._fly(ctl)
+                    if why != "lost":
+                        break
+                    self.out(f"host {self.host}: lost the sim server {self.sim_id!r} (no liveliness token); waiting "
+                             "for it to come back" + (f" for {o.reconnect_timeout:g} s" if o.reconnect_timeout else ""))
+                    info = self._wait_back(ctl)
+                    if info is None:
+                        if not self._stop.is_set():
+                            self.out(f"host {self.host}: the sim server did not come back within "
+                                     f"{o.reconnect_timeout:g} s; giving up")
+                            rc = 1
+                        break
+                    self.out(f"host {self.host}: the sim server {self.sim_id!r} is back (step {info.get('step')}, "
+                             f"episode {info.get('episode')}); claiming again")
+                if self._stop.is_set() and not self._server_gone.is_set():
+                    self._final_counts(ctl)
                     try:
                         ctl.request("release", {"host": self.host}, timeout=2.0)
                     except Exception:
@@ -386,9 +417,156 @@ class AgentHost:
                         d.undeclare()
                     except Exception:
                         pass
-        self.out(f"host {self.host}: answered {self.counters['steps']} steps, {self.counters['actions']} actions; "
-                 f"rejected {self.errors.total} messages")
-        return 0
+        self.out(self.summary_line())
+        return rc
+
+    def summary_line(self) -> str:
+        """What this host did, and what the server said about it."""
+        rej = sum(self.server_rejected.values())
+        by = ", ".join(f"{r} {n}" for r, n in sorted(self.server_rejected.items()))
+        exact = "" if self.server_rejected_exact or not rej else "at least "
+        server = f"the server rejected {exact}{rej} of them" + (f" ({by})" if by else "")
+        if self.server_late:
+            server += f" and applied {self.server_late} a step late"
+        return (f"host {self.host}: answered {self.counters['steps']} steps, {self.counters['actions']} actions; "
+                f"{server}; this host rejected {self.errors.total} messages")
+
+    def _declare(self, session, decl: list[Any]) -> None:
+        """Publishers, subscriptions, the swap queryable, the server watch and the host's token (once per run;
+        they outlive a lost server)."""
+        o, k = self.opts, self.keys
+        self._session = session
+        self._p_actions = session.declare_publisher(k.actions(self.host), congestion_control=BLOCK)
+        self._p_events = session.declare_publisher(k.host_events(self.host), congestion_control=BLOCK)
+        self._p_errors = session.declare_publisher(k.host_errors(self.host), congestion_control=BLOCK)
+        decl += [self._p_actions, self._p_events, self._p_errors]
+        if o.per_aircraft:
+            pats = o.patterns
+            keys = [k.state(p) for p in pats] if all(_literal(p) for p in pats) else [k.all_states()]
+            for key in keys:  # a channel drained by a worker: bursts of states are acted on together
+                sub = session.declare_subscriber(key, zenoh.handlers.FifoChannel(1 << 16))
+                decl.append(sub)
+                threading.Thread(target=self._drain_states, args=(sub,), daemon=True, name=f"states-{key}").start()
+        else:
+            decl.append(session.declare_subscriber(k.frame(), self._guard(self.on_frame)))
+        decl.append(session.declare_subscriber(k.events(), self._guard(self.on_event)))
+        decl.append(session.declare_subscriber(k.errors(), self._guard(self.on_server_error)))
+        decl.append(session.declare_subscriber(k.clock(), self._guard(lambda key, p: self._heard())))
+        decl.append(session.declare_queryable(k.swap(self.host), self.on_swap_query))
+
+        def on_server(sample: zenoh.Sample) -> None:
+            if sample.kind == zenoh.SampleKind.DELETE:
+                self._server_gone.set()
+            else:
+                self._heard()
+                self._server_back.set()
+
+        decl.append(session.liveliness().declare_subscriber(k.server_token(), on_server))
+        decl.append(session.liveliness().declare_token(k.host_token(self.host)))
+
+    def _heard(self) -> None:
+        self._last_heard = time.monotonic()
+
+    def _join(self, ctl: ControlClient, info: dict[str, Any]) -> None:
+        """Claim this host's aircraft on the server (at start, and again after the server came back)."""
+        o = self.opts
+        with self._lock:
+            scen, task = str(info["scenario"]), str(info["task"])
+            if scen != self._scenario_name or task != self.task:
+                self._context(scen, task)
+                self.agent = self._new_agent(self.kind)
+            self._reset_agent()
+            self._last_step = -1
+            self._owned = []
+        self._server_gone.clear()
+        self._server_back.clear()
+        self._server_ended = False
+        self._heard()
+        args: dict[str, Any] = {"host": self.host, "patterns": list(o.patterns), "kind": self.kind,
+                                "subscribes": "states" if o.per_aircraft else "frame"}
+        if o.fallback:
+            args["fallback"] = o.fallback
+        rep = ctl.call("claim", args)
+        n = len(rep.data.get("aircraft", []))
+        self.out(f"host {self.host}: agent {self.kind}, claimed {','.join(o.patterns)} ({n} aircraft) on sim "
+                 f"{self.sim_id}, {'per-aircraft keys' if o.per_aircraft else 'batched frames'}")
+
+    def _fly(self, ctl: ControlClient) -> str:
+        """Serve until ``stop`` (a signal), ``ended`` (the server's own exit) or ``lost`` (the server vanished)."""
+        o = self.opts
+        misses = 0
+        while not self._stop.is_set():
+            self._stop.wait(0.2)
+            self._touch_health()
+            if self._server_gone.is_set():
+                self._server_gone.clear()
+                if self._server_ended:
+                    self.out(f"host {self.host}: the sim server went away at the end of its run; stopping")
+                    self._server_gone.set()
+                    return "ended"
+                return "lost"
+            if time.monotonic() - self._last_heard > o.lost_after:
+                # quiet (paused, or a link that died without a word): is the server's token still there?
+                try:
+                    alive = ctl.server_alive(timeout=1.0)
+                except Exception:
+                    alive = False
+                misses = 0 if alive else misses + 1
+                if alive:
+                    self._heard()
+                elif misses >= 2:
+                    return "lost"
+        return "stop"
+
+    def _wait_back(self, ctl: ControlClient) -> dict[str, Any] | None:
+        """Wait until a server with this sim id answers ``info`` again; its info, or None (stop, timeout)."""
+        o = self.opts
+        deadline = time.monotonic() + o.reconnect_timeout if o.reconnect_timeout else None
+        with self._lock:
+            self._owned = []
+        while not self._stop.is_set():
+            if deadline is not None and time.monotonic() >= deadline:
+                return None
+            self._server_back.wait(0.5)
+            if not self._server_back.is_set() and not ctl.server_alive(timeout=0.5):
+                continue
+            try:
+                return ctl.call("info", timeout=5.0).data
+            except ControlError:  # the token is there, the queryable not routed yet
+                self._server_back.clear()
+                time.sleep(0.2)
+        return None
+
+    def _final_counts(self, ctl: ControlClient) -> None:
+        """The server's exact counts of this host's rejected and late actions (``info``), when it still answers."""
+        try:
+            d = ctl.request("info", timeout=1.5).data.get("host_details", {}).get(self.host)
+        except Exception:
+            return
+        if isinstance(d, dict):
+            self._take_counts(d)
+
+    def _take_counts(self, d: dict[str, Any]) -> None:
+        rej = d.get("rejected")
+        with self._lock:
+            if isinstance(rej, dict):
+                self.server_rejected = {str(r): int(n) for r, n in rej.items() if isinstance(n, int)}
+                self.server_rejected_exact = True
+            if isinstance(d.get("actions_late"), int):
+                self.server_late = int(d["actions_late"])
+
+    def _touch_health(self) -> None:
+        f = self.opts.health_file
+        now = time.monotonic()
+        if f is None or now - self._health_t < 1.0:
+            return
+        self._health_t = now
+        try:
+            with open(f, "w") as fh:
+                fh.write(f"{time.time():.3f} step {self._last_step}\n")
+        except OSError as e:
+            log.warning("health file %s: %s", f, e)
+            self.opts.health_file = None
 
 
 def swap_host(sim_id: str, connect: list[str], host: str, kind: str, *, zenoh_mode: str | None = "client",

@@ -390,25 +390,29 @@ def check_keys() -> list[Result]:
     out = []
     k = keys.Keys(SIM)
     cases = [
-        (k.state("AC001"), ("state", "AC001")),
-        (k.action("AC001"), ("action", "AC001")),
-        (k.frame(), ("frame", None)),
-        (k.actions("h1"), ("actions", "h1")),
-        (k.events(), ("events", None)),
-        (k.clock(), ("clock", None)),
-        (k.applied(), ("applied", None)),
-        (k.outcome(), ("outcome", None)),
-        (k.errors(), ("errors", None)),
-        (k.swap("h1"), ("swap", "h1")),
-        (k.host_token("h1"), ("host", "h1")),
-        (k.server_token(), ("server", None)),
-        *[(k.ctl(v), ("ctl", v)) for v in keys.VERBS],
+        (k.state("AC001"), ("state", "AC001", None)),
+        (k.action("h1", "AC001"), ("action", "AC001", "h1")),
+        (k.frame(), ("frame", None, None)),
+        (k.actions("h1"), ("actions", "h1", "h1")),
+        (k.events(), ("events", None, None)),
+        (k.clock(), ("clock", None, None)),
+        (k.applied(), ("applied", None, None)),
+        (k.outcome(), ("outcome", None, None)),
+        (k.errors(), ("errors", None, None)),
+        (k.host_events("h1"), ("host_events", "h1", "h1")),
+        (k.host_errors("h1"), ("host_errors", "h1", "h1")),
+        (k.swap("h1"), ("swap", "h1", "h1")),
+        (k.claim("h1"), ("claim", "h1", "h1")),
+        (k.release("h1"), ("release", "h1", "h1")),
+        (k.host_token("h1"), ("host", "h1", "h1")),
+        (k.server_token(), ("server", None, None)),
+        *[(k.ctl(v), ("ctl", v, None)) for v in keys.VERBS],
     ]
-    for key, (kind, ident) in cases:
+    for key, (kind, ident, host) in cases:
 
-        def one(key: str = key, kind: str = kind, ident: str | None = ident) -> str:
+        def one(key: str = key, kind: str = kind, ident: str | None = ident, host: str | None = host) -> str:
             p = keys.parse(key)
-            assert p == (SIM, kind, ident), f"parse({key!r}) = {p}"
+            assert p == (SIM, kind, ident, host), f"parse({key!r}) = {p}"
             return key
 
         out.append(_run(f"key {kind} {ident or ''}".rstrip(), one))

@@ -1,20 +1,30 @@
-"""Key expressions of the aamcm wire (SPEC §6): builders for every key of one sim, and a parser.
+"""Key expressions of the aamcm wire (docs/protocol.md, section 1): builders for every key of one sim, and a
+parser.
 
 Layout, with ``<p>`` the prefix (default ``aamcm``; one or more chunks) and ``<sim>`` the sim id::
 
-    <p>/<sim>/ac/<acid>/state        OwnshipState, one aircraft, every step        (server -> agents)
-    <p>/<sim>/ac/<acid>/action       Action, one aircraft                          (agent -> server)
-    <p>/<sim>/frame                  Frame: every state of one step                (server -> agents)
-    <p>/<sim>/actions/<host>         ActionBatch: one host's actions of one step   (agent -> server)
-    <p>/<sim>/events                 Event                                         (server ->)
-    <p>/<sim>/clock                  Clock                                         (server ->)
-    <p>/<sim>/applied                ActionBatch(host="server"): actions applied   (server ->)
-    <p>/<sim>/outcome                Outcome: rewards and ends of one step         (server ->)
-    <p>/<sim>/errors                 ErrorReport                                   (anyone who rejects)
-    <p>/<sim>/ctl/<verb>             queryable, ControlRequest -> ControlReply     (server)
-    <p>/<sim>/host/<host>/ctl/swap   queryable, ControlRequest -> ControlReply     (agent host)
-    <p>/<sim>/hosts/<host>           liveliness token of an agent host
-    <p>/<sim>/server                 liveliness token of the sim server
+    <p>/<sim>/ac/<acid>/state               OwnshipState, one aircraft, every step        (server -> agents)
+    <p>/<sim>/frame                         Frame: every state of one step                (server -> agents)
+    <p>/<sim>/events                        Event                                         (server ->)
+    <p>/<sim>/clock                         Clock                                         (server ->)
+    <p>/<sim>/applied                       ActionBatch(host="server"): actions applied   (server ->)
+    <p>/<sim>/outcome                       Outcome: rewards and ends of one step         (server ->)
+    <p>/<sim>/errors                        ErrorReport                                   (server ->)
+    <p>/<sim>/ctl/<verb>                    queryable, ControlRequest -> ControlReply     (server)
+    <p>/<sim>/server                        liveliness token of the sim server
+    <p>/<sim>/host/<host>/actions           ActionBatch: one host's actions of one step   (agent host -> server)
+    <p>/<sim>/host/<host>/ac/<acid>/action  Action, one aircraft                          (agent host -> server)
+    <p>/<sim>/host/<host>/events            Event (agent_switch)                          (agent host ->)
+    <p>/<sim>/host/<host>/errors            ErrorReport                                   (agent host ->)
+    <p>/<sim>/host/<host>/ctl/claim         queryable, ControlRequest -> ControlReply     (server)
+    <p>/<sim>/host/<host>/ctl/release       queryable, ControlRequest -> ControlReply     (server)
+    <p>/<sim>/host/<host>/ctl/swap          queryable, ControlRequest -> ControlReply     (agent host)
+    <p>/<sim>/host/<host>/alive             liveliness token of an agent host
+
+Everything an agent host sends, and every request made in its name, lies under ``<p>/<sim>/host/<host>/``:
+the host is named by the key, so a zenoh access-control rule on ``<p>/<sim>/host/<host>/**`` binds a
+host's actions, claims and presence to that host's credentials (docs/deploy.md). The server takes the
+host from the key and rejects a payload that names another.
 
 Ids (sim, aircraft, host) match ``[A-Za-z0-9_.-]+`` (at most 64 characters): never ``/``, ``*``, ``$``,
 ``?``, ``#`` or an empty chunk, so a key is never accidentally a wildcard.
@@ -33,11 +43,18 @@ ID_PATTERN = r"[A-Za-z0-9_.\-]{1,64}"
 _ID_RE = re.compile(ID_PATTERN)
 _PREFIX_RE = re.compile(rf"{ID_PATTERN}(?:/{ID_PATTERN})*")
 
-VERBS: tuple[str, ...] = ("reset", "step", "pause", "resume", "info", "stack", "claim", "release")
-"""Verbs of the server's control queryables ``<p>/<sim>/ctl/<verb>``."""
+VERBS: tuple[str, ...] = ("reset", "step", "pause", "resume", "info", "stack")
+"""Verbs of the server's control queryables ``<p>/<sim>/ctl/<verb>`` (the operator's verbs)."""
 
-HOST_VERBS: tuple[str, ...] = ("swap",)
-"""Verbs of an agent host's control queryables ``<p>/<sim>/host/<host>/ctl/<verb>``."""
+HOST_VERBS: tuple[str, ...] = ("swap", "claim", "release")
+"""Verbs on a host's control keys ``<p>/<sim>/host/<host>/ctl/<verb>``: ``swap`` is answered by the agent host
+itself, ``claim`` and ``release`` by the server (made in the name of that host)."""
+
+SERVER_HOST_VERBS: tuple[str, ...] = ("claim", "release")
+"""The host verbs the server answers."""
+
+READ_ONLY_VERBS: tuple[str, ...] = ("info",)
+"""Server verbs that change nothing (what viewers, recorders and agent hosts may ask)."""
 
 KINDS: tuple[str, ...] = (
     "state",
@@ -51,6 +68,10 @@ KINDS: tuple[str, ...] = (
     "errors",
     "ctl",
     "swap",
+    "claim",
+    "release",
+    "host_events",
+    "host_errors",
     "host",
     "server",
 )
@@ -68,19 +89,29 @@ KEY_MESSAGE_KINDS: dict[str, tuple[str, ...]] = {
     "errors": ("error",),
     "ctl": ("ctl_request", "ctl_reply"),
     "swap": ("ctl_request", "ctl_reply"),
+    "claim": ("ctl_request", "ctl_reply"),
+    "release": ("ctl_request", "ctl_reply"),
+    "host_events": ("event",),
+    "host_errors": ("error",),
     "host": (),
     "server": (),
 }
 """Key kind -> the message kinds (``kind`` envelope field) that may travel on it (liveliness: none)."""
 
+HOST_KINDS: frozenset[str] = frozenset({"action", "actions", "swap", "claim", "release", "host_events",
+                                        "host_errors", "host"})
+"""Kinds of the keys under ``<p>/<sim>/host/<host>/`` (``ParsedKey.host`` is set for them)."""
+
 
 class ParsedKey(NamedTuple):
-    """Result of :func:`parse`. ``ident`` is the aircraft id (state, action), the host id (actions,
-    swap, host), the verb (ctl), or None."""
+    """Result of :func:`parse`. ``ident`` is the aircraft id (state, action), the host id (actions, swap, claim,
+    release, host_events, host_errors, host), the verb (ctl), or None. ``host`` is the host id of every key
+    under ``<p>/<sim>/host/<host>/`` (None elsewhere): the identity the key speaks for."""
 
     sim: str
     kind: str
     ident: str | None
+    host: str | None = None
 
 
 def is_id(s: object) -> bool:
@@ -108,14 +139,18 @@ def _base(sim: str, prefix: str) -> str:
     return f"{prefix}/{check_id(sim, 'sim id')}"
 
 
+def _host(sim: str, host: str, prefix: str) -> str:
+    return f"{_base(sim, prefix)}/host/{check_id(host, 'host id')}"
+
+
 def state(sim: str, acid: str, *, prefix: str = PREFIX) -> str:
     """``<p>/<sim>/ac/<acid>/state``: one aircraft's OwnshipState."""
     return f"{_base(sim, prefix)}/ac/{check_id(acid, 'aircraft id')}/state"
 
 
-def action(sim: str, acid: str, *, prefix: str = PREFIX) -> str:
-    """``<p>/<sim>/ac/<acid>/action``: one aircraft's Action."""
-    return f"{_base(sim, prefix)}/ac/{check_id(acid, 'aircraft id')}/action"
+def action(sim: str, host: str, acid: str, *, prefix: str = PREFIX) -> str:
+    """``<p>/<sim>/host/<host>/ac/<acid>/action``: one aircraft's Action from agent host ``host``."""
+    return f"{_host(sim, host, prefix)}/ac/{check_id(acid, 'aircraft id')}/action"
 
 
 def frame(sim: str, *, prefix: str = PREFIX) -> str:
@@ -124,12 +159,12 @@ def frame(sim: str, *, prefix: str = PREFIX) -> str:
 
 
 def actions(sim: str, host: str, *, prefix: str = PREFIX) -> str:
-    """``<p>/<sim>/actions/<host>``: one agent host's ActionBatch."""
-    return f"{_base(sim, prefix)}/actions/{check_id(host, 'host id')}"
+    """``<p>/<sim>/host/<host>/actions``: one agent host's ActionBatch."""
+    return f"{_host(sim, host, prefix)}/actions"
 
 
 def events(sim: str, *, prefix: str = PREFIX) -> str:
-    """``<p>/<sim>/events``: Event messages."""
+    """``<p>/<sim>/events``: the server's Event messages."""
     return f"{_base(sim, prefix)}/events"
 
 
@@ -149,25 +184,53 @@ def outcome(sim: str, *, prefix: str = PREFIX) -> str:
 
 
 def errors(sim: str, *, prefix: str = PREFIX) -> str:
-    """``<p>/<sim>/errors``: ErrorReport messages."""
+    """``<p>/<sim>/errors``: the server's ErrorReport messages."""
     return f"{_base(sim, prefix)}/errors"
+
+
+def host_events(sim: str, host: str, *, prefix: str = PREFIX) -> str:
+    """``<p>/<sim>/host/<host>/events``: Event messages of agent host ``host`` (``agent_switch``)."""
+    return f"{_host(sim, host, prefix)}/events"
+
+
+def host_errors(sim: str, host: str, *, prefix: str = PREFIX) -> str:
+    """``<p>/<sim>/host/<host>/errors``: ErrorReport messages of agent host ``host``."""
+    return f"{_host(sim, host, prefix)}/errors"
 
 
 def ctl(sim: str, verb: str, *, prefix: str = PREFIX) -> str:
     """``<p>/<sim>/ctl/<verb>``: the server's control queryable for ``verb`` (one of VERBS)."""
     if verb not in VERBS:
-        raise ValueError(f"unknown control verb {verb!r}; expected one of {', '.join(VERBS)}")
+        hint = f" (a host verb: use host_ctl(sim, host, {verb!r}))" if verb in HOST_VERBS else ""
+        raise ValueError(f"unknown control verb {verb!r}; expected one of {', '.join(VERBS)}{hint}")
     return f"{_base(sim, prefix)}/ctl/{verb}"
+
+
+def host_ctl(sim: str, host: str, verb: str, *, prefix: str = PREFIX) -> str:
+    """``<p>/<sim>/host/<host>/ctl/<verb>``: a request in the name of host ``host`` (one of HOST_VERBS)."""
+    if verb not in HOST_VERBS:
+        raise ValueError(f"unknown host control verb {verb!r}; expected one of {', '.join(HOST_VERBS)}")
+    return f"{_host(sim, host, prefix)}/ctl/{verb}"
 
 
 def swap(sim: str, host: str, *, prefix: str = PREFIX) -> str:
     """``<p>/<sim>/host/<host>/ctl/swap``: tell agent host ``host`` to switch its agent kind."""
-    return f"{_base(sim, prefix)}/host/{check_id(host, 'host id')}/ctl/swap"
+    return host_ctl(sim, host, "swap", prefix=prefix)
+
+
+def claim(sim: str, host: str, *, prefix: str = PREFIX) -> str:
+    """``<p>/<sim>/host/<host>/ctl/claim``: host ``host`` claims aircraft (answered by the server)."""
+    return host_ctl(sim, host, "claim", prefix=prefix)
+
+
+def release(sim: str, host: str, *, prefix: str = PREFIX) -> str:
+    """``<p>/<sim>/host/<host>/ctl/release``: host ``host`` releases aircraft (answered by the server)."""
+    return host_ctl(sim, host, "release", prefix=prefix)
 
 
 def host_token(sim: str, host: str, *, prefix: str = PREFIX) -> str:
-    """``<p>/<sim>/hosts/<host>``: liveliness token an agent host declares while it runs."""
-    return f"{_base(sim, prefix)}/hosts/{check_id(host, 'host id')}"
+    """``<p>/<sim>/host/<host>/alive``: liveliness token an agent host declares while it runs."""
+    return f"{_host(sim, host, prefix)}/alive"
 
 
 def server_token(sim: str, *, prefix: str = PREFIX) -> str:
@@ -184,13 +247,18 @@ def all_states(sim: str, *, prefix: str = PREFIX) -> str:
 
 
 def all_actions(sim: str, *, prefix: str = PREFIX) -> str:
-    """``<p>/<sim>/ac/*/action``: every per-aircraft action."""
-    return f"{_base(sim, prefix)}/ac/*/action"
+    """``<p>/<sim>/host/*/ac/*/action``: every per-aircraft action of every host."""
+    return f"{_base(sim, prefix)}/host/*/ac/*/action"
 
 
 def all_action_batches(sim: str, *, prefix: str = PREFIX) -> str:
-    """``<p>/<sim>/actions/*``: every host's action batches."""
-    return f"{_base(sim, prefix)}/actions/*"
+    """``<p>/<sim>/host/*/actions``: every host's action batches."""
+    return f"{_base(sim, prefix)}/host/*/actions"
+
+
+def all_host_events(sim: str, *, prefix: str = PREFIX) -> str:
+    """``<p>/<sim>/host/*/events``: every host's events."""
+    return f"{_base(sim, prefix)}/host/*/events"
 
 
 def all_ctl(sim: str, *, prefix: str = PREFIX) -> str:
@@ -198,9 +266,16 @@ def all_ctl(sim: str, *, prefix: str = PREFIX) -> str:
     return f"{_base(sim, prefix)}/ctl/*"
 
 
+def all_host_ctl(sim: str, verb: str, *, prefix: str = PREFIX) -> str:
+    """``<p>/<sim>/host/*/ctl/<verb>``: one host verb for every host (the server's claim / release queryables)."""
+    if verb not in HOST_VERBS:
+        raise ValueError(f"unknown host control verb {verb!r}; expected one of {', '.join(HOST_VERBS)}")
+    return f"{_base(sim, prefix)}/host/*/ctl/{verb}"
+
+
 def all_hosts(sim: str, *, prefix: str = PREFIX) -> str:
-    """``<p>/<sim>/hosts/*``: every agent host's liveliness token."""
-    return f"{_base(sim, prefix)}/hosts/*"
+    """``<p>/<sim>/host/*/alive``: every agent host's liveliness token."""
+    return f"{_base(sim, prefix)}/host/*/alive"
 
 
 def everything(sim: str, *, prefix: str = PREFIX) -> str:
@@ -221,8 +296,8 @@ class Keys:
     def state(self, acid: str) -> str:
         return state(self.sim, acid, prefix=self.prefix)
 
-    def action(self, acid: str) -> str:
-        return action(self.sim, acid, prefix=self.prefix)
+    def action(self, host: str, acid: str) -> str:
+        return action(self.sim, host, acid, prefix=self.prefix)
 
     def frame(self) -> str:
         return frame(self.sim, prefix=self.prefix)
@@ -245,11 +320,26 @@ class Keys:
     def errors(self) -> str:
         return errors(self.sim, prefix=self.prefix)
 
+    def host_events(self, host: str) -> str:
+        return host_events(self.sim, host, prefix=self.prefix)
+
+    def host_errors(self, host: str) -> str:
+        return host_errors(self.sim, host, prefix=self.prefix)
+
     def ctl(self, verb: str) -> str:
         return ctl(self.sim, verb, prefix=self.prefix)
 
+    def host_ctl(self, host: str, verb: str) -> str:
+        return host_ctl(self.sim, host, verb, prefix=self.prefix)
+
     def swap(self, host: str) -> str:
         return swap(self.sim, host, prefix=self.prefix)
+
+    def claim(self, host: str) -> str:
+        return claim(self.sim, host, prefix=self.prefix)
+
+    def release(self, host: str) -> str:
+        return release(self.sim, host, prefix=self.prefix)
 
     def host_token(self, host: str) -> str:
         return host_token(self.sim, host, prefix=self.prefix)
@@ -266,8 +356,14 @@ class Keys:
     def all_action_batches(self) -> str:
         return all_action_batches(self.sim, prefix=self.prefix)
 
+    def all_host_events(self) -> str:
+        return all_host_events(self.sim, prefix=self.prefix)
+
     def all_ctl(self) -> str:
         return all_ctl(self.sim, prefix=self.prefix)
+
+    def all_host_ctl(self, verb: str) -> str:
+        return all_host_ctl(self.sim, verb, prefix=self.prefix)
 
     def all_hosts(self) -> str:
         return all_hosts(self.sim, prefix=self.prefix)
@@ -286,12 +382,17 @@ class Keys:
         return f"Keys({self.sim!r}, prefix={self.prefix!r})"
 
 
-def parse(key: str, *, prefix: str = PREFIX) -> ParsedKey:
-    """Split a concrete key of the aamcm space into ``(sim, kind, ident)``.
+_TOP = frozenset({"frame", "events", "clock", "applied", "outcome", "errors", "server"})
+_HOST_LEAF = {"actions": "actions", "events": "host_events", "errors": "host_errors", "alive": "host"}
 
-    ``kind`` is one of KINDS; ``ident`` is the aircraft id for ``state``/``action``, the host id for
-    ``actions``/``swap``/``host``, the verb for ``ctl``, else None. Raises ValueError for anything
-    outside the space: another prefix, an unknown layout or verb, an invalid id, or a wildcard.
+
+def parse(key: str, *, prefix: str = PREFIX) -> ParsedKey:
+    """Split a concrete key of the aamcm space into ``(sim, kind, ident, host)``.
+
+    ``kind`` is one of KINDS; ``ident`` is the aircraft id for ``state``/``action``, the host id for the
+    other host keys, the verb for ``ctl``, else None; ``host`` is the host id of keys under
+    ``<p>/<sim>/host/<host>/``. Raises ValueError for anything outside the space: another prefix, an
+    unknown layout or verb, an invalid id, or a wildcard.
     """
     if not isinstance(key, str):
         raise ValueError(f"key must be a str, not {type(key).__name__}")
@@ -306,24 +407,22 @@ def parse(key: str, *, prefix: str = PREFIX) -> ParsedKey:
             raise ValueError(f"key {key!r}: invalid chunk {c!r} (ids match {ID_PATTERN}; no wildcards)")
     sim, rest = parts[0], parts[1:]
     n = len(rest)
-    if n == 1:
-        if rest[0] in ("frame", "events", "clock", "applied", "outcome", "errors", "server"):
-            return ParsedKey(sim, rest[0], None)
-    elif n == 2:
-        if rest[0] == "actions":
-            return ParsedKey(sim, "actions", rest[1])
-        if rest[0] == "hosts":
-            return ParsedKey(sim, "host", rest[1])
-        if rest[0] == "ctl":
-            if rest[1] not in VERBS:
-                raise ValueError(f"key {key!r}: unknown control verb {rest[1]!r}")
-            return ParsedKey(sim, "ctl", rest[1])
-    elif n == 3:
-        if rest[0] == "ac" and rest[2] in ("state", "action"):
-            return ParsedKey(sim, rest[2], rest[1])
-    elif n == 4:
-        if rest[0] == "host" and rest[2] == "ctl":
-            if rest[3] not in HOST_VERBS:
-                raise ValueError(f"key {key!r}: unknown host control verb {rest[3]!r}")
-            return ParsedKey(sim, rest[3], rest[1])
+    if n == 1 and rest[0] in _TOP:
+        return ParsedKey(sim, rest[0], None)
+    if n == 2 and rest[0] == "ctl":
+        if rest[1] not in VERBS:
+            raise ValueError(f"key {key!r}: unknown control verb {rest[1]!r}")
+        return ParsedKey(sim, "ctl", rest[1])
+    if n == 3 and rest[0] == "ac" and rest[2] == "state":
+        return ParsedKey(sim, "state", rest[1])
+    if n >= 3 and rest[0] == "host":
+        host, leaf = rest[1], rest[2:]
+        if len(leaf) == 1 and leaf[0] in _HOST_LEAF:
+            return ParsedKey(sim, _HOST_LEAF[leaf[0]], host, host)
+        if len(leaf) == 2 and leaf[0] == "ctl":
+            if leaf[1] not in HOST_VERBS:
+                raise ValueError(f"key {key!r}: unknown host control verb {leaf[1]!r}")
+            return ParsedKey(sim, leaf[1], host, host)
+        if len(leaf) == 3 and leaf[0] == "ac" and leaf[2] == "action":
+            return ParsedKey(sim, "action", leaf[1], host)
     raise ValueError(f"key {key!r} is not an aamcm key")

@@ -24,7 +24,7 @@ from sim_server.core.features import OBS_DIM
 from sim_server.core.reward_terms import REWARD_TERMS
 from sim_server.core.terminal import TERMINAL_STATES
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 """Version of the wire schema; every encoded message carries it as ``v``."""
 
 N_ACTIONS = len(ACTION_NAMES)
@@ -355,7 +355,7 @@ class Reroute:
 
 @dataclass(slots=True, eq=True)
 class Action:
-    """One aircraft's action for one step, published on ``<p>/<sim>/ac/<acid>/action``
+    """One aircraft's action for one step, published on ``<p>/<sim>/host/<host>/ac/<acid>/action``
     (or inside an :class:`ActionBatch`)."""
 
     KIND: ClassVar[str] = "action"
@@ -369,14 +369,15 @@ class Action:
     reroute: Reroute | None = None
     """Optional reroute order; applied before ``action`` when both are given."""
     host: str = ""
-    """Id of the agent host that sends it (ownership is checked against the claim)."""
+    """Id of the agent host that sends it: must be the host of the key it travels on (ownership is checked
+    against that host's claim)."""
     t: float | None = None
     """Sim time [s] of the state it answers (informational), or None."""
 
 
 @dataclass(slots=True, eq=True)
 class ActionBatch:
-    """All actions of one agent host for one step, published on ``<p>/<sim>/actions/<host>``.
+    """All actions of one agent host for one step, published on ``<p>/<sim>/host/<host>/actions``.
 
     Every action in ``actions`` shares the batch's ``step`` and ``host``: the codec writes them once and
     fills them in on decode (encoding an inner action with another step or host is an error).
@@ -385,7 +386,7 @@ class ActionBatch:
     KIND: ClassVar[str] = "actions"
 
     host: str
-    """Id of the sending agent host."""
+    """Id of the sending agent host: must be the host of the key it travels on."""
     step: int
     """Step k the actions answer."""
     actions: list[Action] = field(default_factory=list)
@@ -396,7 +397,8 @@ class ActionBatch:
 
 @dataclass(slots=True, eq=True)
 class Event:
-    """Something that happened in the sim, published on ``<p>/<sim>/events``."""
+    """Something that happened in the sim, published on ``<p>/<sim>/events`` (by the server) or on
+    ``<p>/<sim>/host/<host>/events`` (by an agent host: ``agent_switch``)."""
 
     KIND: ClassVar[str] = "event"
 

@@ -24,7 +24,7 @@ from typing import Any
 
 from sim_server.core.errors import AamcmError
 
-from .keys import VERBS, is_id
+from .keys import HOST_VERBS, VERBS, is_id
 from .messages import N_ACTIONS, Action, ActionBatch, ControlRequest, ErrorReport
 
 REASONS: tuple[str, ...] = (
@@ -295,7 +295,7 @@ def check_request(req: ControlRequest, verb: str | None = None) -> None:
             raise ProtocolError("out_of_range", "reset: energy must satisfy 0 <= lo <= hi", field="energy")
 
 
-assert set(VERB_ARGS) == set(VERBS) | {"swap"}
+assert set(VERB_ARGS) == set(VERBS) | set(HOST_VERBS)
 
 
 # ---- counting ----

@@ -11,6 +11,17 @@ publications (an agent's actions would not reach a recorder connected to the sam
 peer (or router) given no listen endpoint listens on ``tcp/127.0.0.1:0`` (loopback, any free port) so
 that gossip can mesh the peers; a ``client`` listens nowhere and is routed by the peer or router it
 connects to. Processes that only connect (agents, ``ctl``, recorders) work in either mode.
+
+Credentials (zenoh's ``usrpwd``, docs/deploy.md) never come from the command line: from the config file
+(``transport/auth/usrpwd``) or from the environment, which overrides the file:
+
+- ``AAMCM_ZENOH_USER``: the user name of this process;
+- ``AAMCM_ZENOH_PASSWORD_FILE``: a file holding its password (e.g. a docker secret), or
+  ``AAMCM_ZENOH_PASSWORD``: the password itself;
+- ``AAMCM_ZENOH_USERS_FILE``: a router's ``user:password`` dictionary.
+
+:func:`explain_open_failure` turns zenoh's "Unable to connect" into one line that says whether nothing
+listens at the endpoint or the router there refused the session (wrong or missing credentials, TLS).
 """
 
 from __future__ import annotations
@@ -18,8 +29,10 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
+import socket
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import zenoh
 
@@ -33,6 +46,19 @@ MODES = ("peer", "client", "router")
 LOOPBACK_ANY_PORT = "tcp/127.0.0.1:0"
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 """Endpoint used in examples and by ``aamcm demo``."""
+
+ENV_USER = "AAMCM_ZENOH_USER"
+ENV_PASSWORD = "AAMCM_ZENOH_PASSWORD"
+ENV_PASSWORD_FILE = "AAMCM_ZENOH_PASSWORD_FILE"
+ENV_USERS_FILE = "AAMCM_ZENOH_USERS_FILE"
+ENV_VARS = (ENV_USER, ENV_PASSWORD, ENV_PASSWORD_FILE, ENV_USERS_FILE)
+"""Environment variables that carry credentials (they override the config file)."""
+
+
+class ConnectFailure(ValueError, zenoh.ZError):
+    """A session could not be opened: nothing listens at the endpoint, or the router there refused it.
+    The message is one line naming the endpoint (``aamcm`` commands exit with status 2). It is also a
+    ``zenoh.ZError``, so callers that caught zenoh's own error from ``zenoh.open`` still catch it."""
 
 
 def _endpoints(value: Sequence[str] | str | None, what: str) -> list[str]:
@@ -100,7 +126,98 @@ def make_config(
     elif config_file is None:
         _insert(cfg, "connect/endpoints", [])
     _insert(cfg, "scouting/multicast/enabled", False)
+    apply_credentials(cfg, os.environ, source=os.fspath(config_file) if config_file is not None else None)
     return cfg
+
+
+def _get(cfg: zenoh.Config, key: str) -> object:
+    try:
+        return json.loads(cfg.get_json(key) or "null")
+    except (zenoh.ZError, ValueError):
+        return None
+
+
+def apply_credentials(cfg: zenoh.Config, env: Mapping[str, str], *, source: str | None = None) -> None:
+    """Put the credentials of ``env`` (:data:`ENV_VARS`) into ``cfg``. Raises ValueError for a password file
+    that cannot be read, both a password and a password file, or a user without a password."""
+    user = env.get(ENV_USER)
+    if user:
+        _insert(cfg, "transport/auth/usrpwd/user", user)
+    pw_file, pw = env.get(ENV_PASSWORD_FILE), env.get(ENV_PASSWORD)
+    if pw_file and pw:
+        raise ValueError(f"set {ENV_PASSWORD_FILE} or {ENV_PASSWORD}, not both")
+    if pw_file:
+        try:
+            text = open(pw_file, encoding="utf-8").read()  # noqa: SIM115 - small file, read at once
+        except OSError as e:
+            raise ValueError(f"{ENV_PASSWORD_FILE}={pw_file}: cannot read it ({e.strerror or e})") from None
+        pw = text.strip("\r\n")
+        if not pw:
+            raise ValueError(f"{ENV_PASSWORD_FILE}={pw_file}: the file is empty")
+    if pw:
+        _insert(cfg, "transport/auth/usrpwd/password", pw)
+    users = env.get(ENV_USERS_FILE)
+    if users:
+        if not os.path.isfile(users):
+            raise ValueError(f"{ENV_USERS_FILE}={users}: no such file")
+        _insert(cfg, "transport/auth/usrpwd/dictionary_file", os.path.abspath(users))
+    u = _get(cfg, "transport/auth/usrpwd/user")
+    if u and not _get(cfg, "transport/auth/usrpwd/password"):
+        where = f"{source} names" if source else f"{ENV_USER} names"
+        raise ValueError(f"{where} zenoh user {u!r} but no password is given: set {ENV_PASSWORD_FILE} (or "
+                         f"{ENV_PASSWORD}) in the environment")
+
+
+def config_user(cfg: zenoh.Config) -> str | None:
+    """The usrpwd user name this config logs in with, or None (anonymous)."""
+    u = _get(cfg, "transport/auth/usrpwd/user")
+    return u if isinstance(u, str) and u else None
+
+
+def config_endpoints(cfg: zenoh.Config, what: str = "connect") -> list[str]:
+    """The ``connect`` (or ``listen``) endpoints of ``cfg`` as a flat list."""
+    v = _get(cfg, f"{what}/endpoints")
+    if isinstance(v, dict):  # per-mode lists
+        v = [e for lst in v.values() if isinstance(lst, list) for e in lst]
+    return [e for e in v if isinstance(e, str)] if isinstance(v, list) else []
+
+
+_HOSTPORT_RE = re.compile(r"^(tcp|tls|quic|udp|ws)/(\[[^\]]+\]|[^:/]+):(\d+)")
+
+
+def reachable(endpoint: str, timeout: float = 1.0) -> tuple[bool, str]:
+    """Whether a TCP connection to ``endpoint`` (``tcp/``, ``tls/``, ``ws/`` HOST:PORT) opens; ``(ok, why)``."""
+    m = _HOSTPORT_RE.match(endpoint)
+    if m is None or m.group(1) in ("udp", "quic"):
+        return True, "not a TCP endpoint"
+    host = m.group(2).strip("[]")
+    try:
+        with socket.create_connection((host, int(m.group(3))), timeout=timeout):
+            return True, "open"
+    except OSError as e:
+        return False, (e.strerror or str(e) or type(e).__name__).lower()
+
+
+def explain_open_failure(cfg: zenoh.Config, error: BaseException | str, *, waited: float | None = None) -> str:
+    """One line on why ``zenoh.open(cfg)`` failed: the endpoints that nothing answers at, or, when a TCP
+    connection opens but zenoh still fails, a refused session (credentials, TLS or a full router)."""
+    eps = config_endpoints(cfg, "connect")
+    text = str(error).split(" at /", 1)[0].strip()
+    if not eps:
+        return f"zenoh could not open a session: {text}"
+    checks = [(e, *reachable(e)) for e in eps]
+    dead = [(e, why) for e, ok, why in checks if not ok]
+    after = f" after {waited:.0f} s" if waited else ""
+    if len(dead) == len(checks):
+        e, why = dead[0]
+        more = f" (and {len(dead) - 1} more endpoints)" if len(dead) > 1 else ""
+        return f"cannot reach {e}{more}: {why}{after}"
+    e = next(e for e, ok, _ in checks if ok)
+    user = config_user(cfg)
+    who = f"user {user!r}" if user else "an anonymous session (no user name)"
+    tls = " or its TLS certificate" if e.startswith("tls/") else ""
+    return (f"{e}: the zenoh router there refused {who}: wrong or missing credentials{tls} (set "
+            f"{ENV_USER} and {ENV_PASSWORD_FILE}, or use the role's --zenoh-config)")
 
 
 def add_zenoh_args(parser: argparse.ArgumentParser, *, mode_alias: bool | None = None) -> argparse.ArgumentParser:

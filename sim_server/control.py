@@ -13,23 +13,40 @@ from typing import Any
 import zenoh
 
 from protocol import ControlReply, ControlRequest, Keys, ProtocolError, decode, encode
+from protocol.keys import SERVER_HOST_VERBS
+from protocol.zenoh_config import ConnectFailure, config_endpoints, explain_open_failure, reachable
 
 
 class ControlError(RuntimeError):
     """No reply (server absent, timeout) or a reply that could not be decoded."""
 
 
+REFUSED_TRIES = 3
+"""zenoh open attempts against an endpoint that accepts TCP connections before the session counts as refused."""
+
+
 def open_session(make: Callable[[], zenoh.Config], timeout: float = 30.0) -> zenoh.Session:
-    """``zenoh.open(make())``, retried for up to ``timeout`` s while the endpoint refuses connections (a
-    client started before its server); other errors, and the last one, are raised."""
-    deadline = time.monotonic() + timeout
+    """``zenoh.open(make())``, retried for up to ``timeout`` s while nothing listens at the endpoint (a client
+    started before its server or router). Raises :class:`~protocol.zenoh_config.ConnectFailure` (one line,
+    naming the endpoint) when it is still unreachable after ``timeout`` s, at once when a router answers but
+    refuses the session (credentials), and for any other zenoh error."""
+    t0 = time.monotonic()
+    deadline = t0 + timeout
+    refused = 0
     while True:
+        cfg = make()
         try:
-            return zenoh.open(make())
+            return zenoh.open(cfg)
         except zenoh.ZError as e:
-            if "Unable to connect" not in str(e) or time.monotonic() >= deadline:
-                raise
-            time.sleep(0.1)
+            if "Unable to connect" not in str(e):
+                raise ConnectFailure(f"zenoh: {str(e).split(' at /', 1)[0].strip()}") from None
+            if any(reachable(ep, 0.5)[0] for ep in config_endpoints(cfg)):
+                refused += 1  # something listens there, and zenoh still failed: credentials, TLS
+                if refused >= REFUSED_TRIES:
+                    raise ConnectFailure(explain_open_failure(cfg, e)) from None
+            if time.monotonic() >= deadline:
+                raise ConnectFailure(explain_open_failure(cfg, e, waited=time.monotonic() - t0)) from None
+            time.sleep(0.3 if refused else 0.1)
 
 
 class ControlClient:
@@ -80,8 +97,14 @@ class ControlClient:
         raise ControlError(f"{req.verb}: no reply from {key} within {timeout:g} s")
 
     def request(self, verb: str, args: dict[str, Any] | None = None, *, timeout: float = 10.0) -> ControlReply:
-        """Send ``verb`` with ``args`` to the server; return its reply (``ok`` may be false)."""
-        return self._get(self.keys.ctl(verb), ControlRequest(verb=verb, args=dict(args or {})), timeout)
+        """Send ``verb`` with ``args`` to the server; return its reply (``ok`` may be false). ``claim`` and
+        ``release`` go to the key of the host they name (``args["host"]``): ``host/<host>/ctl/<verb>``."""
+        args = dict(args or {})
+        if verb in SERVER_HOST_VERBS:
+            key = self.keys.host_ctl(str(args.get("host")), verb)
+        else:
+            key = self.keys.ctl(verb)
+        return self._get(key, ControlRequest(verb=verb, args=args), timeout)
 
     def call(self, verb: str, args: dict[str, Any] | None = None, *, timeout: float = 10.0) -> ControlReply:
         """Like :meth:`request`, raising ControlError when the reply is not ``ok``."""

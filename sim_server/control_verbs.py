@@ -1,5 +1,6 @@
-"""The control queryables of the sim server (``aamcm/<sim>/ctl/<verb>``): reset, step N, pause, resume,
-info, stack, claim and release, and the reply plumbing.
+"""The control queryables of the sim server: reset, step N, pause, resume, info and stack on
+``<p>/<sim>/ctl/<verb>``; claim and release on the host's own key ``<p>/<sim>/host/<host>/ctl/<verb>``
+(the host is the key's: a request whose ``host`` argument names another is refused); the reply plumbing.
 
 A mixin of :class:`sim_server.server.SimServer`: the methods run on the server's main thread (the zenoh
 queryable callback only queues the query) and use the server's state directly.
@@ -27,9 +28,10 @@ from protocol import (
     decode_request,
     encode,
 )
+from protocol.keys import SERVER_HOST_VERBS, VERBS
 from sim_server.core.errors import AamcmError
 from sim_server.core.scenario import load_scenario
-from sim_server.episode import build_config, scenario_ref
+from sim_server.episode import build_config, check_seed_day, scenario_ref
 
 log = logging.getLogger("sim_server.server")
 
@@ -62,6 +64,14 @@ class ControlVerbs:
     def _on_query(self, key: str, payload: bytes, query) -> None:
         try:
             req = decode_request(payload or None, key=key, sim=self.sim_id, prefix=self.opts.prefix)
+            if req.verb in SERVER_HOST_VERBS:
+                host = self.host_of(key)
+                if req.args.get("host", host) != host:
+                    raise ProtocolError("wrong_kind", f"{req.verb} for host {req.args.get('host')!r} sent on {key!r}",
+                                        field="host")
+                req.args["host"] = host
+            elif req.verb not in VERBS:  # a host's own verb (swap) is not the server's to answer
+                raise ProtocolError("wrong_kind", f"{req.verb!r} is not a server verb", field="verb")
         except ProtocolError as e:
             self._reject(e, key)
             self._reply(query, ControlReply(ok=False, error=f"{e.reason}: {e.detail}"))
@@ -103,7 +113,7 @@ class ControlVerbs:
             "airborne": len(flying),
             "aircraft": flying,
             "hosts": {h: self.ownership.owned_by(h, flying) for h in self.ownership.hosts},
-            "host_details": self.ownership.describe(flying, self.alive),
+            "host_details": self._host_details(flying),
             "hosts_alive": sorted(self.alive),
             "fallback": self.opts.fallback,
             "publishes": ["frame", "states"] if self.opts.per_aircraft else ["frame"],
@@ -121,6 +131,19 @@ class ControlVerbs:
             "timing": self.timing(),
             "config": sim.config.to_dict(),
         }
+
+    def _host_details(self, flying: list[str]) -> dict[str, Any]:
+        """``info``'s ``host_details``: each claim, plus what became of the host's messages (``actions_accepted``,
+        ``actions_late``, ``rejected`` by reason), also for hosts that hold no claim any more."""
+        out = self.ownership.describe(flying, self.alive)
+        for h in set(self.host_counters) | set(self.host_errors):
+            d = out.setdefault(h, {"kind": "", "fallback": None, "patterns": [], "alive": h in self.alive,
+                                   "aircraft": []})
+            c = self.host_counters.get(h, {})
+            d["actions_accepted"] = int(c.get("actions_accepted", 0))
+            d["actions_late"] = int(c.get("actions_late", 0))
+            d["rejected"] = self.host_errors[h].snapshot() if h in self.host_errors else {}
+        return out
 
     def _ctl_pause(self, req, query) -> ControlReply | None:
         self._set_paused(True)
@@ -158,10 +181,15 @@ class ControlVerbs:
                               window_h=self.sim.config.traffic.window_h, fleet=self.sim.config.traffic.fleet_size)
         seed = a.get("seed", self.seed)
         day = a.get("day", self.day)
+        check_seed_day(self.seed if seed is None else seed, self.day if day is None else day)
         self._abort_step_requests("interrupted by reset")
-        self.opts.scenario = scen_name
-        self._new_episode(config, scenario, seed if seed is not None else self.seed,
-                          day if day is not None else self.day)
+        old_scenario, self.opts.scenario = self.opts.scenario, scen_name
+        try:
+            self._new_episode(config, scenario, seed if seed is not None else self.seed,
+                              day if day is not None else self.day)
+        except AamcmError:
+            self.opts.scenario = old_scenario  # the old episode flies on
+            raise
         return ControlReply(ok=True, data={"seed": self.seed, "day": self.day, "task": config.task,
                                            "energy": list(config.energy.initial_kwh), "scenario": scen_name,
                                            "episode": self.episode})

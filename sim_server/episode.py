@@ -13,6 +13,16 @@ from sim_server.core.tasks import TASKS, task_config
 
 PLACEMENTS = ("busiest", "random_node")
 
+SEED_MAX = 2**63 - 1
+"""Largest seed and traffic day: what every encoder (msgpack int64, JSON) carries exactly."""
+
+
+def check_seed_day(seed: object, day: object, *, what: str = "") -> None:
+    """ConfigError unless ``seed`` and ``day`` are integers in 0..SEED_MAX (``what``: a prefix for flags)."""
+    for name, v in (("seed", seed), ("day", day)):
+        if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= SEED_MAX:
+            raise ConfigError(f"{what}{name} must be an integer in 0..{SEED_MAX} (2**63 - 1), not {v!r}")
+
 
 def parse_energy(text: str) -> tuple[float, float]:
     """``"20-250"`` -> (20.0, 250.0); ConfigError unless 0 < lo <= hi."""
@@ -61,6 +71,22 @@ def build_config(
         ov["traffic.fleet_size"] = int(fleet)
     ov.update(overrides or {})
     return task_config(str(task).upper(), scenario=str(scenario), **ov)
+
+
+def check_schedule(sim: Any, *, seed: int, day: int) -> None:
+    """ConfigError (naming the flags) unless the episode of ``sim`` has at least one decision step and one
+    flight departing within its window: a window shorter than a decision interval, or a small fleet whose
+    first departures all fall after a short window, leaves nothing to fly."""
+    cfg = sim.config
+    window_s = cfg.traffic.window_h * 3600.0
+    if sim.horizon_k < 1:
+        raise ConfigError(f"--window-h {cfg.traffic.window_h:g} is shorter than one decision interval "
+                          f"({cfg.decision_dt_s:g} s = {cfg.decision_dt_s / 3600:.4f} h)")
+    if len(sim.flights.departure_s) == 0:
+        raise ConfigError(f"--window-h {cfg.traffic.window_h:g} with --fleet {cfg.traffic.fleet_size}: no flight "
+                          f"departs within the {window_s:g} s window for seed {seed}, day {day} (first departures "
+                          f"are spread over {cfg.traffic.first_departure_spread_s:g} s); use a longer window or a "
+                          "larger fleet")
 
 
 def scenario_ref(name: str) -> str:

@@ -1,6 +1,10 @@
 """What reaches the sim server from outside: action batches and single actions (validated, ownership and
 step checked, counted when rejected), agent hosts' liveliness, and events that hosts publish.
 
+Every one of them arrives on a key under ``<p>/<sim>/host/<host>/``: the host is the key's, and a payload
+that names another host is rejected (``wrong_kind``), so that zenoh's access control on those keys binds
+what a host does to its credentials (docs/deploy.md).
+
 A mixin of :class:`sim_server.server.SimServer`: the methods run on the server's main thread (zenoh
 callbacks only queue the samples) and use the server's state directly.
 """
@@ -9,7 +13,7 @@ from __future__ import annotations
 
 import logging
 
-from protocol import N_ACTIONS, Action, ActionBatch, Event, ProtocolError, check_action, decode
+from protocol import N_ACTIONS, Action, ActionBatch, Event, ProtocolError, check_action, decode, encode, is_id
 
 log = logging.getLogger("sim_server.server")
 
@@ -46,6 +50,8 @@ class InboundMessages:
                     rest.append(a)
             self.counters["actions_received"] += n_ok
             self.counters["actions_accepted"] += n_ok
+            if n_ok:
+                self._count_host(host, "actions_accepted", n_ok)
         else:
             rest = batch.actions
         for a in rest:
@@ -54,8 +60,10 @@ class InboundMessages:
     def _on_action(self, key: str, payload: bytes) -> None:
         try:
             a = decode(payload, Action, sim=self.sim_id)
-            if key != f"{self._base}/ac/{a.acid}/action":  # what decode(key=...) checks, without parsing the key
-                raise ProtocolError("wrong_kind", f"message names aircraft {a.acid!r} but came on {key!r}")
+            # what decode(key=...) checks, and the host too, without parsing the key
+            if key != f"{self._base}/host/{a.host}/ac/{a.acid}/action":
+                raise ProtocolError("wrong_kind", f"message names host {a.host!r} and aircraft {a.acid!r} but came "
+                                                  f"on {key!r}")
         except ProtocolError as e:
             self._reject(e, key)
             return
@@ -81,6 +89,10 @@ class InboundMessages:
                 raise ProtocolError("oversized", f"{a.acid}: reroute of {len(a.reroute.waypoints)} waypoints > "
                                                  f"route capacity {self.sim.state.route_capacity - 1}")
         except ProtocolError as e:
+            if e.reason == "stale_step" and self.mode == "realtime":  # say which deadline it missed
+                e = ProtocolError(e.reason, f"{e.detail} (realtime x{self.opts.speed:g}: each step's actions are "
+                                            f"taken until its deadline, {self._deadline_s * 1e3:.0f} ms after "
+                                            "its frame)", field=e.field)
             self._reject(e, key)
             if e.reason in _OWNER_FAULTS and a.acid in self._expect and a.acid not in self._answered:
                 self._answered.add(a.acid)
@@ -92,7 +104,9 @@ class InboundMessages:
                 self.counters["duplicates"] += 1
             return
         self._pending[a.acid] = a
-        self.counters["actions_late" if late else "actions_accepted"] += 1
+        what = "actions_late" if late else "actions_accepted"
+        self.counters[what] += 1
+        self._count_host(host, what)
         if a.acid in self._expect and a.acid not in self._answered:
             self._answered.add(a.acid)
             self._missing -= 1
@@ -101,7 +115,10 @@ class InboundMessages:
     def _on_liveliness(self, key: str, present: bool) -> None:
         if self._recorder is not None:
             self._recorder.presence(key, present)
-        host = key.rsplit("/", 1)[-1]
+        host = self.host_of(key)
+        if host is None or key != self.keys.host_token(host):  # not a host token (wildcards, garbage): ignored
+            log.debug("liveliness on %s ignored", key)
+            return
         if present:
             self.alive.add(host)
             log.info("host %s present", host)
@@ -122,18 +139,29 @@ class InboundMessages:
                 self._host_lost_k.extend(gone)
 
     def _on_remote_event(self, key: str, payload: bytes) -> None:
+        """An event of an agent host (``host/<host>/events``): an ``agent_switch`` updates the host's kind and is
+        published again on the server's ``events``, where recordings and reports take it from."""
+        host = self.host_of(key)
         try:
             ev = decode(payload, Event, sim=self.sim_id, key=key, prefix=self.opts.prefix)
+            named = ev.data.get("host", host)
+            if host is None or named != host:
+                raise ProtocolError("wrong_kind", f"event names host {named!r} but came on {key!r}")
         except ProtocolError as e:
             self._reject(e, key)
             return
         if ev.kind == "agent_switch":
-            host, to = ev.data.get("host"), ev.data.get("to")
-            if isinstance(host, str) and isinstance(to, str):
+            to = ev.data.get("to")
+            if isinstance(to, str) and is_id(host):
                 self.ownership.set_kind(host, to)
                 self._note_kind(to)
                 self.counters["agent_switches"] += 1
                 log.info("host %s switched to %s at t=%s", host, to, ev.t)
+                # stamped as the host stamped it: the step it switched at
+                again = Event(kind="agent_switch", step=ev.step, t=ev.t, acid=ev.acid, data=dict(ev.data, host=host))
+                self.counters["events_agent_switch"] += 1
+                if self._session is not None:
+                    self._put(self.p_events, encode(again, self.sim_id))
 
     def _note_kind(self, kind: str) -> None:
         name = kind.partition(":")[0]  # results name agents by kind, without the checkpoint

@@ -8,7 +8,8 @@ core. For each decision step k the loop
 1. publishes the events raised while advancing to k, the :class:`~protocol.Frame` of k (always), each
    aircraft's :class:`~protocol.OwnshipState` (only to keys someone subscribes to: publisher matching
    status) and the :class:`~protocol.Clock`; the frame names each row's owner for this step;
-2. collects actions stamped k from the owners (``ac/<acid>/action`` and ``actions/<host>``), per mode:
+2. collects actions stamped k from the owners (``host/<host>/actions`` and ``host/<host>/ac/<acid>/action``:
+   the host is the one of the key, never the payload's word alone), per mode:
    ``lockstep`` waits until every aircraft owned by a live host has answered or ``lockstep_timeout``
    passed, ``fast`` takes what has arrived, ``realtime`` takes what arrives until the step's wall-clock
    deadline;
@@ -23,7 +24,9 @@ from __future__ import annotations
 import json
 import logging
 import math
+import os
 import queue
+import secrets
 import signal
 import sys
 import threading
@@ -48,8 +51,11 @@ from protocol import (
     Keys,
     ProtocolError,
     encode,
+    is_id,
 )
+from protocol.keys import SERVER_HOST_VERBS
 from protocol.zenoh_config import BLOCK, make_config
+from sim_server.control import open_session
 from sim_server.control_verbs import ControlVerbs
 from sim_server.core.actions import UNSET
 from sim_server.core.errors import ConfigError
@@ -58,7 +64,7 @@ from sim_server.core.scenario import Scenario, load_scenario
 from sim_server.core.simulation import EpisodeSpec, Simulation
 from sim_server.core.terminal import TERMINAL_STATES
 from sim_server.core.vehicles import TYPE_NAMES
-from sim_server.episode import build_config, scenario_ref
+from sim_server.episode import build_config, check_schedule, check_seed_day, scenario_ref
 from sim_server.frames import FrameBuilder, before_step, core_reroute, frame_states, step_outcome, wire_reroute
 from sim_server.inbound import InboundMessages
 from sim_server.ownership import Ownership
@@ -97,10 +103,15 @@ class ServerOptions:
     start_paused: bool = False
     wait_hosts: int = 0
     wait_hosts_timeout: float = 60.0
+    """How long ``wait_hosts`` waits [s]; 0: for ever."""
     per_aircraft: bool = True
     routes: bool = True
     record: str | None = None
     summary: bool = True
+    health_file: str | None = None
+    """Touched about once a second while the server runs (a container healthcheck reads its age)."""
+    connect_timeout: float = 30.0
+    """How long to retry an endpoint (a router) that is not up yet [s]."""
 
     def check(self) -> None:
         if self.mode not in MODES:
@@ -111,6 +122,9 @@ class ServerOptions:
             raise ConfigError(f"lockstep timeout must be > 0 s, not {self.lockstep_timeout}")
         if self.wait_hosts < 0:
             raise ConfigError(f"wait-hosts must be >= 0, not {self.wait_hosts}")
+        if not (math.isfinite(self.wait_hosts_timeout) and self.wait_hosts_timeout >= 0):
+            raise ConfigError(f"wait-hosts timeout must be >= 0 s (0: for ever), not {self.wait_hosts_timeout}")
+        check_seed_day(self.seed, self.day)
 
 
 class _Recorder:
@@ -163,6 +177,11 @@ class SimServer(InboundMessages, ControlVerbs):
         self.out = out or (lambda s: print(s, flush=True))
         self.errors = ErrorCounter()
         self.counters: Counter[str] = Counter()
+        self.host_errors: dict[str, ErrorCounter] = {}  # rejections of each host's messages, reported to it
+        self.host_counters: dict[str, Counter[str]] = {}  # actions accepted / late per host
+        self.server_session = secrets.token_hex(8)  # tells a restarted server's episodes from a reset's
+        self._deadline_s = opts.lockstep_timeout  # the collection deadline of the open step [s]
+        self._health_t = 0.0
         self.ownership = Ownership()
         self.alive: set[str] = set()
         self.inbox: queue.SimpleQueue = queue.SimpleQueue()
@@ -192,13 +211,16 @@ class SimServer(InboundMessages, ControlVerbs):
 
     # ================================================================== episode
     def _new_episode(self, config, scenario: Scenario, seed: int, day: int, *, publish: bool = True) -> None:
+        check_seed_day(seed, day)
+        sim = Simulation(config, scenario, [EpisodeSpec(int(seed), int(day))])
+        check_schedule(sim, seed=int(seed), day=int(day))  # before anything changes: a bad reset changes nothing
         if self._deferred is not None:
             self._flush_events()
         self._deferred = None
         if self._fallback_agents and (scenario is not self.scenario or config.task != self.config.task):
             self._fallback_agents.clear()  # they know the scenario and task: made again on first use
         self.config, self.scenario, self.seed, self.day = config, scenario, int(seed), int(day)
-        self.sim = Simulation(config, scenario, [EpisodeSpec(self.seed, self.day)])
+        self.sim = sim
         self.sim.control["hold"] = self.paused  # a reset keeps the server held (or running)
         self.frames = FrameBuilder(self.sim, routes=self.opts.routes)
         self.episode += 1
@@ -230,6 +252,8 @@ class SimServer(InboundMessages, ControlVerbs):
             "energy": list(self.sim.config.energy.initial_kwh),
             "plugins": [p.name for p in self.sim.plugins],
             "version": sim_server.__version__,
+            "episode": self.episode,
+            "server_session": self.server_session,
         }
 
     def _publish_reset(self) -> None:
@@ -292,9 +316,10 @@ class SimServer(InboundMessages, ControlVerbs):
         sub = session.declare_subscriber(k.all_actions(), zenoh.handlers.FifoChannel(1 << 16))
         self._decl.append(sub)
         threading.Thread(target=self._drain_actions, args=(sub,), daemon=True, name="actions").start()
-        self._decl.append(session.declare_subscriber(k.events(), enqueue("event"),
-                                                     allowed_origin=zenoh.Locality.REMOTE))
+        self._decl.append(session.declare_subscriber(k.all_host_events(), enqueue("event")))
         self._decl.append(session.declare_queryable(k.all_ctl(), on_query))
+        for verb in SERVER_HOST_VERBS:  # claims and releases are asked on the host's own key
+            self._decl.append(session.declare_queryable(k.all_host_ctl(verb), on_query))
         self._decl.append(session.liveliness().declare_subscriber(k.all_hosts(), on_host, history=True))
         self._decl.append(session.liveliness().declare_token(k.server_token()))
 
@@ -368,16 +393,37 @@ class SimServer(InboundMessages, ControlVerbs):
                   airborne=int(self.sim.state.active.sum()), wall_time=time.time())
         self._put(self.p_clock, encode(c, self.sim_id, check=False))
 
+    def host_of(self, key: str) -> str | None:
+        """The host id of a key under ``<p>/<sim>/host/<host>/`` (None for any other key)."""
+        head = self._base + "/host/"
+        if not key.startswith(head):
+            return None
+        h = key[len(head):].partition("/")[0]
+        return h if is_id(h) else None
+
     def _reject(self, err: ProtocolError, key: str) -> None:
+        """Count a rejected message and report it on ``errors``. A message on a host's key is reported with that
+        host's own count of the reason (throttled per host), so each host learns what happened to its own."""
         self.counters["rejected"] += 1
         rep = self.errors.record(err, key, step=self.sim.k, t=self.sim.t)
+        host = self.host_of(key)
+        if host is not None:
+            rep = self.host_errors.setdefault(host, ErrorCounter()).record(err, key, step=self.sim.k, t=self.sim.t)
         log.debug("rejected on %s: %s", key, err)
         if rep is not None and self._session is not None:
             self._put(self.p_errors, encode(rep, self.sim_id))
 
+    def _count_host(self, host: str, what: str, n: int = 1) -> None:
+        c = self.host_counters.get(host)
+        if c is None:
+            c = self.host_counters[host] = Counter()
+        c[what] += n
+
     # ================================================================== inbox
     def _pump(self, timeout: float) -> None:
         """Handle inbox items: wait up to ``timeout`` s for the first, then take whatever else is there."""
+        if self.opts.health_file is not None:
+            self._touch_health()
         try:
             item = self.inbox.get(timeout=timeout) if timeout > 0 else self.inbox.get_nowait()
         except queue.Empty:
@@ -423,6 +469,18 @@ class SimServer(InboundMessages, ControlVerbs):
                     self._reply(item[3], ControlReply(ok=False, error="internal error (see the server log)"))
                 except Exception:
                     log.exception("replying to a failed query")
+
+    def _touch_health(self) -> None:
+        now = time.monotonic()
+        if now - self._health_t < 1.0:
+            return
+        self._health_t = now
+        try:
+            with open(self.opts.health_file, "w") as f:
+                f.write(f"{time.time():.3f} step {self.sim.k}\n")
+        except OSError as e:  # a healthcheck that cannot be written must not stop the sim
+            log.warning("health file %s: %s", self.opts.health_file, e)
+            self.opts.health_file = None
 
     def _internal_error(self, key: str, e: BaseException) -> None:
         """A server-side failure while handling a message: an ``error`` event (for the recording)."""
@@ -485,6 +543,7 @@ class SimServer(InboundMessages, ControlVerbs):
             self._pump(0)
         elif self.mode == "lockstep" or fast_forward:
             deadline = self._t_open + self.opts.lockstep_timeout
+            self._deadline_s = self.opts.lockstep_timeout
             while self._missing > 0 and not self._stop and self.episode == ep:
                 left = deadline - time.perf_counter()
                 if left <= 0:
@@ -493,6 +552,7 @@ class SimServer(InboundMessages, ControlVerbs):
             self._pump(0)
         else:  # realtime
             deadline = self._rt_deadline()
+            self._deadline_s = max(0.0, deadline - self._t_open)
             while not self._stop and self.episode == ep:
                 left = deadline - time.perf_counter()
                 if left <= 0:
@@ -596,8 +656,8 @@ class SimServer(InboundMessages, ControlVerbs):
                 self._event("fallback", acid=group[0] if len(group) == 1 else None, reason=reason, host=host,
                             agent=fb, aircraft=group, episode=self.episode)
                 if reason == "timeout":
-                    log.warning("step %d: no action from host %s for %d aircraft within %.2f s: fallback %s",
-                                self.sim.k, host, len(group), self.opts.lockstep_timeout, fb)
+                    log.warning("step %d: no action from host %s for %d aircraft within the %s deadline of %s: "
+                                "fallback %s", self.sim.k, host, len(group), self.mode, _fmt_s(self._deadline_s), fb)
 
     def _after_step(self, res) -> None:
         sim = self.sim
@@ -652,8 +712,10 @@ class SimServer(InboundMessages, ControlVerbs):
     # ================================================================== main loop
     def _wait_for_hosts(self) -> None:
         n = self.opts.wait_hosts
-        t_end = time.monotonic() + self.opts.wait_hosts_timeout
+        t_end = time.monotonic() + (self.opts.wait_hosts_timeout or math.inf)
         log.info("waiting for %d agent host(s)", n)
+        self.out(f"aamcm sim {self.sim_id}: waiting for {n} agent host(s) to claim aircraft"
+                 + (f" (at most {self.opts.wait_hosts_timeout:g} s)" if self.opts.wait_hosts_timeout else ""))
         while not self._stop:
             ready = [h for h in self.alive if self.ownership.claim_of(h) is not None]
             if len(ready) >= n:
@@ -714,16 +776,20 @@ class SimServer(InboundMessages, ControlVerbs):
         if threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
                 signal.signal(sig, self._on_signal)
-        cfg = make_config(mode=self.opts.zenoh_mode, listen=self.opts.listen, connect=self.opts.connect,
-                          config_file=self.opts.zenoh_config)
+        o = self.opts
+
+        def cfg() -> zenoh.Config:
+            return make_config(mode=o.zenoh_mode, listen=o.listen, connect=o.connect, config_file=o.zenoh_config)
+
         t0 = time.perf_counter()
-        with zenoh.open(cfg) as session:
+        where = ", ".join([f"listening on {', '.join(o.listen)}"] * bool(o.listen)
+                          + [f"connected to {', '.join(o.connect)}"] * bool(o.connect)) or "zenoh config"
+        with open_session(cfg, o.connect_timeout) as session:
             try:
                 self._declare(session)
                 self._publish_reset()
                 self.out(f"aamcm sim {self.sim_id}: {self.mode}, task {self.sim.config.task}, seed {self.seed}, "
-                         f"day {self.day}, {self.sim.fleet} aircraft, listening on "
-                         f"{', '.join(self.opts.listen) or '(zenoh config)'}")
+                         f"day {self.day}, {self.sim.fleet} aircraft, {where}")
                 self._loop()
             finally:
                 stopped = self._stop
@@ -807,8 +873,11 @@ class SimServer(InboundMessages, ControlVerbs):
             self._results_written = True
         counts = Counter(r["terminal"] for r in flight_records(self.sim)) if why == "window_end" else None
         if self._session is not None:
+            per_host = {h: {k: d[k] for k in ("actions_accepted", "actions_late", "rejected") if k in d}
+                        for h, d in self._host_details([]).items()}
             self._event("info", what=why, complete=complete, flights=len(self.sim.log),
-                        terminal=dict(counts) if counts is not None else {}, counters=dict(self.counters))
+                        terminal=dict(counts) if counts is not None else {}, counters=dict(self.counters),
+                        hosts=per_host)
 
     def timing(self) -> dict[str, Any]:
         """Wall-clock figures of this episode's steps [ms]: ``step`` is the period between two frames,
@@ -830,6 +899,11 @@ class SimServer(InboundMessages, ControlVerbs):
         self._ended = True
         self._publish_clock()
         self._final("window_end")
+
+
+def _fmt_s(seconds: float) -> str:
+    """A duration for people: ``10 ms``, ``2.00 s``."""
+    return f"{seconds * 1e3:.0f} ms" if seconds < 1 else f"{seconds:.2f} s"
 
 
 def serve(opts: ServerOptions) -> int:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from sim_server.cli.common import add_common_zenoh, endpoints, ident
+from sim_server.cli.common import add_common_zenoh, check_output, check_zenoh_config, endpoints, ident, nonneg_float
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -22,7 +22,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--host-id", type=ident, default=None, metavar="NAME", help="host id (default: host-<pid>)")
     p.add_argument("--per-aircraft", action="store_true",
                    help="use ac/<acid>/state and ac/<acid>/action instead of frames and action batches")
-    p.add_argument("--timeout", type=float, default=30.0, help="how long to wait for the server [s]")
+    p.add_argument("--timeout", type=nonneg_float, default=30.0,
+                   help="how long to wait for the endpoint and the server at start [s] (default 30)")
+    p.add_argument("--reconnect-timeout", type=nonneg_float, default=0.0, metavar="S",
+                   help="how long to wait for a lost server to come back before exiting [s] (default 0: for ever)")
+    p.add_argument("--health-file", default=None, metavar="FILE",
+                   help="touch FILE about once a second while flying for a live server (container healthcheck)")
     add_common_zenoh(p, listen=False, connect=True, default_mode="client")
 
 
@@ -38,6 +43,8 @@ def run(args: argparse.Namespace) -> int:
     kind, _ = parse_kind(args.kind)
     if kind not in available():
         raise ValueError(f"unknown agent kind {kind!r}; available: {', '.join(sorted(available()))}")
+    check_output(args.health_file, "--health-file")
+    check_zenoh_config(args)
     try:
         if args.action == "swap":
             return _swap(args, connect)
@@ -47,13 +54,16 @@ def run(args: argparse.Namespace) -> int:
         host = AgentHost(HostOptions(sim_id=args.sim_id, connect=connect, kind=args.kind, patterns=patterns,
                                      host_id=args.host_id, fallback=args.fallback, per_aircraft=args.per_aircraft,
                                      zenoh_mode=args.zenoh_mode, zenoh_config=args.zenoh_config, prefix=args.prefix,
-                                     server_timeout=args.timeout))
+                                     server_timeout=args.timeout, reconnect_timeout=args.reconnect_timeout,
+                                     health_file=args.health_file))
         return host.run()
     except zenoh.ZError as e:
-        print(f"aamcm agent: error: zenoh: {e}", file=sys.stderr)
+        if isinstance(e, ValueError):  # ConnectFailure: one line naming the endpoint, exit status 2
+            raise
+        print(f"aamcm agent: error: zenoh: {str(e).split(' at /', 1)[0]}", file=sys.stderr)
         return 1
     except ControlError as e:
-        print(f"aamcm agent: error: {e}", file=sys.stderr)
+        print(f"aamcm agent: error: {e} (at {', '.join(connect) or args.zenoh_config})", file=sys.stderr)
         return 1
 
 

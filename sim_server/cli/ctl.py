@@ -83,6 +83,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"aamcm ctl: error: {e}", file=sys.stderr)
         return 1
     except zenoh.ZError as e:
+        if isinstance(e, ValueError):  # ConnectFailure: one line naming the endpoint, exit status 2
+            raise
         print(f"aamcm ctl: error: zenoh: {e}", file=sys.stderr)
         return 1
     if not rep.ok:

@@ -52,5 +52,7 @@ def run(args: argparse.Namespace) -> int:
         return replay(rec, cfg, speed=args.speed, new_sim=args.new_sim, prefix=args.prefix, kinds=kinds,
                       wait_s=args.wait, wait_hosts=args.wait_hosts, serve_ctl=not args.no_ctl)
     except zenoh.ZError as e:
+        if isinstance(e, ValueError):  # ConnectFailure: one line naming the endpoint, exit status 2
+            raise
         print(f"aamcm replay: error: zenoh: {e}", file=sys.stderr)
         return 1

@@ -8,7 +8,19 @@ import sys
 from sim_server.core.tasks import TASKS
 from sim_server.episode import PLACEMENTS
 
-from .common import add_common_zenoh, endpoints, energy_range, ident, positive_float
+from .common import (
+    add_common_zenoh,
+    check_output,
+    check_scenario,
+    check_zenoh_config,
+    endpoints,
+    energy_range,
+    ident,
+    nonneg_float,
+    positive_float,
+    seed_int,
+    zenoh_mode,
+)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -21,8 +33,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "realtime is paced to the wall clock x --speed")
     p.add_argument("--speed", type=positive_float, default=1.0, help="realtime: sim seconds per wall second")
     p.add_argument("--task", choices=TASKS, default="T3", help="curriculum task (default T3)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--day", type=int, default=0, help="traffic day")
+    p.add_argument("--seed", type=seed_int, default=0, help="seed, 0..2**63-1")
+    p.add_argument("--day", type=seed_int, default=0, help="traffic day, 0..2**63-1")
     p.add_argument("--energy", type=energy_range, default=None, metavar="LO-HI",
                    help="initial energy range [kWh], e.g. 20-250 (default: the task's)")
     p.add_argument("--scenario", default="nyc", metavar="NAME|PATH", help="shipped scenario or a folder")
@@ -38,6 +50,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "run by the server (e.g. heuristic)")
     p.add_argument("--wait-hosts", type=int, default=0, metavar="N",
                    help="before the first step, wait until N agent hosts are present and have claimed")
+    p.add_argument("--wait-hosts-timeout", type=nonneg_float, default=60.0, metavar="S",
+                   help="--wait-hosts waits at most S seconds, then starts anyway (default 60; 0: for ever)")
     p.add_argument("--start-paused", action="store_true", help="hold before the first step (resume with ctl)")
     p.add_argument("--exit-at-end", action="store_true", help="exit when the window ends (default: wait for reset)")
     p.add_argument("--results", default=None, metavar="FILE", help="write results.json of the episode here")
@@ -46,7 +60,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--per-aircraft", action=argparse.BooleanOptionalAction, default=True,
                    help="publish ac/<acid>/state too, to keys someone subscribes to (default on)")
     p.add_argument("--record", default=None, metavar="FILE", help="record every message to an MCAP file")
-    add_common_zenoh(p, listen=True, connect=True, default_mode="peer")
+    p.add_argument("--health-file", default=None, metavar="FILE",
+                   help="touch FILE about once a second while serving (for a container healthcheck)")
+    add_common_zenoh(p, listen=True, connect=True, default_mode=None)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -54,23 +70,31 @@ def run(args: argparse.Namespace) -> int:
 
     from sim_server.server import ServerOptions, SimServer
 
-    listen = endpoints(args.listen)
-    if not listen and not args.zenoh_config:
-        raise ValueError("--listen ENDPOINT is required (e.g. tcp/127.0.0.1:7447)")
+    listen, connect = endpoints(args.listen), endpoints(args.connect)
+    if not listen and not connect and not args.zenoh_config:
+        raise ValueError("--listen ENDPOINT (or --connect to a router) is required, e.g. --listen tcp/127.0.0.1:7447")
     if args.fleet is not None and not 1 <= args.fleet <= 4096:
         raise ValueError(f"--fleet must be in 1..4096, not {args.fleet}")
     if args.wait_hosts < 0:
         raise ValueError(f"--wait-hosts must be >= 0, not {args.wait_hosts}")
+    # every input is checked before the server starts: a bad one costs no episode
+    for flag in ("results", "flights", "record", "health_file"):
+        check_output(getattr(args, flag), "--" + flag.replace("_", "-"))
+    check_scenario(args.scenario)
+    check_zenoh_config(args)
     opts = ServerOptions(
-        sim_id=args.sim_id, listen=listen, connect=endpoints(args.connect), zenoh_mode=args.zenoh_mode,
+        sim_id=args.sim_id, listen=listen, connect=connect, zenoh_mode=zenoh_mode(args),
         zenoh_config=args.zenoh_config, prefix=args.prefix, mode=args.mode, speed=args.speed, task=args.task,
         seed=args.seed, day=args.day, energy=args.energy, scenario=args.scenario, placement=args.placement,
         window_h=args.window_h, fleet=args.fleet, lockstep_timeout=args.lockstep_timeout, fallback=args.fallback,
         exit_at_end=args.exit_at_end, results=args.results, flights=args.flights, start_paused=args.start_paused,
-        wait_hosts=args.wait_hosts, per_aircraft=args.per_aircraft, record=args.record)
+        wait_hosts=args.wait_hosts, wait_hosts_timeout=args.wait_hosts_timeout, per_aircraft=args.per_aircraft,
+        record=args.record, health_file=args.health_file)
     server = SimServer(opts)
     try:
         return server.run()
     except zenoh.ZError as e:
-        print(f"aamcm sim: error: zenoh: {e}", file=sys.stderr)
+        if isinstance(e, ValueError):  # ConnectFailure: one line naming the endpoint, exit status 2
+            raise
+        print(f"aamcm sim: error: zenoh: {str(e).split(' at /', 1)[0]}", file=sys.stderr)
         return 1

@@ -5,9 +5,10 @@ One MCAP file holds everything a sim published on ``<p>/<sim>/**`` (SPEC §7):
 - one **channel per message kind** — ``frame``, ``state``, ``action``, ``actions``, ``applied``,
   ``outcome``, ``events``, ``clock``, ``errors``, ``ctl`` (one per verb), liveliness ``server`` / ``host`` — with
   ``message_encoding = "msgpack"`` (the wire payload, byte for byte) and a ``jsonschema`` schema that
-  describes the decoded map. Kinds whose key carries an id (``ac/<acid>/state``, ``ac/<acid>/action``,
-  ``actions/<host>``) share one channel whose topic is the wildcard key (``aamcm/s1/ac/*/state``); the id
-  is the payload's own ``acid`` / ``host`` field, so the exact key is rebuilt on reading. A sample
+  describes the decoded map. Kinds whose key carries an id (``ac/<acid>/state``,
+  ``host/<host>/ac/<acid>/action``, ``host/<host>/actions``) share one channel whose topic is the wildcard
+  key (``aamcm/s1/ac/*/state``, ``aamcm/s1/host/*/ac/*/action``); the ids are the payload's own ``host`` /
+  ``acid`` fields, so the exact key is rebuilt on reading. A sample
   whose payload does not name the id of its key (or does not decode) goes to a ``raw`` channel whose
   topic is the exact key, so nothing is lost or misattributed.
 - **log time** = sim time [ns] of the message (its ``t``; restarts at 0 with every reset, so read in
@@ -32,6 +33,10 @@ from protocol import keys as _keys
 FORMAT = "aamcm.recording/1"
 """Value of ``format`` in the ``aamcm.recording`` metadata record."""
 
+READS_SCHEMA_VERSIONS: tuple[int, ...] = (2,)
+"""Wire schema versions whose recordings this build reads (``schema_version`` of ``aamcm.recording``). Version 1
+recordings used other keys for the hosts' messages; they are refused with a one-line reason."""
+
 MESSAGE_ENCODING = "msgpack"
 """MCAP message encoding of every wire channel (the registry's well-known ``msgpack``)."""
 
@@ -43,6 +48,9 @@ SCHEMA_ENCODING = "jsonschema"
 META_RECORDING = "aamcm.recording"
 META_RUN = "aamcm.run"
 META_RESET = "aamcm.reset"
+META_SEGMENT = "aamcm.segment"
+"""Written by ``aamcm record`` when the server is lost (``event: server_lost``) and when one comes back
+(``server_back``): ``index`` (segment number, 1 for the first), ``message`` (index of the next message)."""
 
 RESET_FIELDS = ("config", "seed", "day", "task", "scenario", "plugins", "version")
 """Fields of a reset event's ``data`` (and of the ``aamcm.run`` / ``aamcm.reset`` metadata)."""
@@ -53,8 +61,9 @@ RESET_INFO_FIELDS = (*RESET_FIELDS, "energy")
 INFO_SOURCE = "info"
 """``source`` of an ``aamcm.reset`` record made from an ``info`` reply (a recorder that joined late)."""
 
-IDENT_FIELD = {"state": "acid", "action": "acid", "actions": "host"}
-"""Kinds whose key ident is carried in the payload: one wildcard channel each."""
+IDENT_FIELD = {"state": "acid", "action": "host,acid", "actions": "host"}
+"""Kinds whose key ids are carried in the payload: one wildcard channel each; the payload fields that fill the
+topic's ``*`` in order (comma-separated)."""
 
 KIND_SCHEMA = {
     "state": "OwnshipState",
@@ -68,6 +77,10 @@ KIND_SCHEMA = {
     "errors": "ErrorReport",
     "ctl": "Control",
     "swap": "Control",
+    "claim": "Control",
+    "release": "Control",
+    "host_events": "Event",
+    "host_errors": "ErrorReport",
     "host": "Presence",
     "server": "Presence",
 }
@@ -79,13 +92,13 @@ PRESENCE_KIND = "presence"
 
 @dataclass(frozen=True)
 class ChannelSpec:
-    """Where a key goes: channel ``kind``, its ``topic`` (exact key, or the wildcard for id-keyed kinds)
-    and the payload field holding the id (``""`` for none)."""
+    """Where a key goes: channel ``kind``, its ``topic`` (exact key, or the wildcard for id-keyed kinds),
+    the payload fields holding the ids (comma-separated; ``""`` for none) and their values in the key."""
 
     kind: str
     topic: str
     ident_field: str = ""
-    ident: str | None = None
+    ident: tuple[str, ...] | None = None
 
 
 def channel_for_key(key: str, prefix: str = _keys.PREFIX) -> ChannelSpec:
@@ -95,17 +108,33 @@ def channel_for_key(key: str, prefix: str = _keys.PREFIX) -> ChannelSpec:
     except ValueError:
         return ChannelSpec("raw", key)
     if p.kind in IDENT_FIELD:
-        if p.kind == "actions":  # <p>/<sim>/actions/<host>
-            topic = key.rsplit("/", 1)[0] + "/*"
-        else:  # <p>/<sim>/ac/<acid>/<state|action>
-            topic = key.rsplit("/", 2)[0] + f"/*/{p.kind}"
-        return ChannelSpec(p.kind, topic, IDENT_FIELD[p.kind], p.ident)
+        base = f"{prefix}/{p.sim}"
+        if p.kind == "actions":  # <p>/<sim>/host/<host>/actions
+            return ChannelSpec(p.kind, f"{base}/host/*/actions", IDENT_FIELD[p.kind], (p.host,))
+        if p.kind == "action":  # <p>/<sim>/host/<host>/ac/<acid>/action
+            return ChannelSpec(p.kind, f"{base}/host/*/ac/*/action", IDENT_FIELD[p.kind], (p.host, p.ident))
+        return ChannelSpec(p.kind, f"{base}/ac/*/state", IDENT_FIELD[p.kind], (p.ident,))  # <p>/<sim>/ac/<acid>/state
     return ChannelSpec(p.kind, key)
 
 
-def key_from_topic(topic: str, ident: str) -> str:
-    """The exact key of a message on a wildcard channel ``topic`` whose payload names ``ident``."""
-    return topic.replace("*", ident, 1)
+def key_from_topic(topic: str, *ident: str) -> str:
+    """The exact key of a message on a wildcard channel ``topic`` whose payload names ``ident`` (in order)."""
+    for i in ident:
+        topic = topic.replace("*", i, 1)
+    return topic
+
+
+def idents_of(body: Any, ident_field: str) -> tuple[str, ...] | None:
+    """The payload's values of ``ident_field`` (comma-separated names), or None when one is missing."""
+    if not isinstance(body, dict):
+        return None
+    out = []
+    for name in ident_field.split(","):
+        v = body.get(name)
+        if not isinstance(v, str):
+            return None
+        out.append(v)
+    return tuple(out)
 
 
 # ---------------------------------------------------------------------------------------------- schemas

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import queue
 import signal
+import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -21,6 +22,7 @@ import msgpack
 
 from protocol import keys as K
 
+from . import layout
 from .reader import Recording, read_recording
 from .writer import DEFAULT_CHUNK_SIZE, DEFAULT_MIN_FREE_BYTES, Recorder, RecordingError
 
@@ -63,6 +65,13 @@ class _Signals:
             signal.signal(sig, h)
 
 
+LOST_AFTER_S = 3.0
+"""Quiet time [s] after which the recorder asks whether the server's liveliness token is still there."""
+
+LAG_REPORT_S = 1.0
+"""The recorder says how far behind it is when the sample it writes arrived more than this long ago [s]."""
+
+
 def record(
     sim_id: str,
     zconfig,
@@ -74,29 +83,49 @@ def record(
     min_free_bytes: int = DEFAULT_MIN_FREE_BYTES,
     chunk_size: int = DEFAULT_CHUNK_SIZE,
     flush_interval_s: float = 1.0,
+    timeout: float | None = None,
+    reconnect_timeout: float | None = None,
+    connect_timeout: float = 30.0,
+    health_file: str | Path | None = None,
     say: Callable[[str], None] = lambda s: print(s, flush=True),
     stop: threading.Event | None = None,
 ) -> int:
     """Record sim ``sim_id`` into ``out`` until stopped (signal, ``stop`` set, ``duration`` elapsed, or with
-    ``until_end`` the end-of-episode event / the server's liveliness token going away). Returns 0, or 1
-    when writing failed midway (the file then holds everything up to the failure).
+    ``until_end`` the server's end-of-episode event). ``zconfig``: a ``zenoh.Config`` or a function that
+    makes one (retried for ``connect_timeout`` s while nothing listens at its endpoint).
+
+    Returns 0; 1 when writing failed midway (the file then holds everything up to the failure), when it never
+    reached the sim (no server token and no sample of its key space; also after ``timeout`` s without the
+    sim), or when a lost server did not come back within ``reconnect_timeout`` s.
 
     When the server's token appears, the recorder asks it ``info``; if no reset event has been recorded by
     the time the reply arrives (the recorder joined after it), the reply's reset data (config, seed, day,
     task, scenario, plugins, version) and the step the sim is at go into an ``aamcm.reset`` metadata
     record with ``source: "info"``, so that ``aamcm verify`` can still rebuild an episode recorded from
-    its step 0."""
+    its step 0.
+
+    A server that goes away without its end-of-episode event (SIGKILL, a crash, a lost link: its token
+    goes, or nothing comes and the token does not answer for a few seconds) is *lost*: the recorder says
+    so, closes the chunk in progress (nothing written is lost), writes a ``server`` presence record
+    (``alive: false``) and an ``aamcm.segment`` metadata record, and records on; when a server with the same
+    sim id comes back, its messages form the next segment of the same file (``aamcm verify`` checks each
+    segment up to where it was cut). While the writer falls behind the arrivals by more than a second it
+    says by how much."""
     import zenoh
+
+    from sim_server.control import open_session
 
     keys = K.Keys(sim_id, prefix=prefix)
     rec = Recorder(out, sim=sim_id, prefix=prefix, chunk_size=chunk_size, flush_interval_s=flush_interval_s,
                    min_free_bytes=min_free_bytes, writer_name="aamcm record")  # fails before subscribing
     stop = stop or threading.Event()
     inbox: queue.SimpleQueue = queue.SimpleQueue()
+    heard = [time.monotonic()]  # last sample of the sim's space (any thread)
 
     def on_sample(s) -> None:
         try:
             inbox.put(("s", str(s.key_expr), s.payload.to_bytes(), time.time_ns()))
+            heard[0] = time.monotonic()
         except Exception:  # never raise into zenoh
             pass
 
@@ -106,16 +135,36 @@ def record(
         except Exception:
             pass
 
+    make = zconfig if callable(zconfig) else (lambda: zconfig)
     rc = 0
     t0 = time.monotonic()
     end_at: float | None = None
+    ended = False  # the server's end-of-episode event was recorded since it appeared
     server_seen = False
+    server_alive = False
+    lost_at: float | None = None
+    segments = 1
     info_asked: threading.Thread | None = None
+    watch: threading.Thread | None = None
+    max_lag = 0.0
+    last_lag_say = 0.0
+    health_t = 0.0
     why = "stopped"
+
+    def lost(how: str) -> None:
+        nonlocal server_alive, lost_at
+        server_alive = False
+        lost_at = time.monotonic()
+        rec.flush()  # everything so far is on disk
+        rec.add_metadata(layout.META_SEGMENT, {"index": segments, "event": "server_lost", "how": how,
+                                               "message": rec.messages, "wall_ns": time.time_ns()})
+        say(f"aamcm record: lost the sim server {sim_id!r} ({how}); recording on, waiting for it to come back")
+
     try:
-        with _Signals(stop), zenoh.open(zconfig) as session:
+        with _Signals(stop), open_session(make, connect_timeout) as session:
             decl = [session.declare_subscriber(keys.everything(), on_sample),
                     session.liveliness().declare_subscriber(keys.everything(), on_token, history=True)]
+            watch = _watch_server(session, keys, heard, inbox, stop)
             try:
                 say(f"aamcm record: recording {keys.everything()} to {rec.path}")
                 while not stop.is_set():
@@ -128,31 +177,67 @@ def record(
                         if item[0] == "s":
                             _, key, payload, wall = item
                             rec.write(key, payload, None, wall)
-                            if until_end and key == keys.events() and end_at is None and is_end_event(payload):
-                                end_at = time.monotonic()
+                            lag = time.time() - wall / 1e9
+                            max_lag = max(max_lag, lag)
+                            if lag > LAG_REPORT_S and time.monotonic() - last_lag_say > 5.0:
+                                last_lag_say = time.monotonic()
+                                say(f"aamcm record: behind by {lag:.1f} s ({inbox.qsize()} samples waiting)")
+                            if key == keys.events() and is_end_event(payload):
+                                ended = True
+                                if until_end and end_at is None:
+                                    end_at = time.monotonic()
                         elif item[0] == "i":
                             _reset_from_info(rec, item[1], say)
+                        elif item[0] == "quiet":
+                            if server_alive:
+                                rec.write_presence(keys.server_token(), False, time.time_ns())
+                                lost("no sample and no liveliness token for a few seconds")
                         else:
                             _, key, alive, wall = item
                             rec.write_presence(key, alive, wall)
                             if key == keys.server_token():
-                                if alive:
+                                if alive and not server_alive:
+                                    server_alive = True
+                                    if server_seen:
+                                        segments += 1
+                                        rec.add_metadata(layout.META_SEGMENT, {
+                                            "index": segments, "event": "server_back", "message": rec.messages,
+                                            "wall_ns": time.time_ns()})
+                                        say(f"aamcm record: the sim server {sim_id!r} is back; recording on "
+                                            f"(segment {segments})")
+                                    lost_at = None
                                     server_seen = True
+                                    ended = False
                                     if info_asked is None:
                                         info_asked = _ask_info(session, sim_id, prefix, inbox, stop)
-                                elif server_seen and until_end and end_at is None:
-                                    end_at = time.monotonic()
+                                elif not alive and server_alive:
+                                    if ended:
+                                        server_alive = False
+                                        if until_end and end_at is None:
+                                            end_at = time.monotonic()
+                                    else:
+                                        lost("its liveliness token went away")
                         n += 1
                         try:
                             item = inbox.get_nowait() if n < 10_000 else None
                         except queue.Empty:
                             item = None
                     now = time.monotonic()
+                    if health_file is not None and now - health_t >= 1.0:
+                        health_t = now
+                        _touch(health_file)
                     if duration is not None and now - t0 >= duration:
                         why = f"duration {duration:g} s"
                         break
                     if end_at is not None and now - end_at >= END_GRACE_S:
                         why = "end of episode"
+                        break
+                    if timeout and not server_seen and rec.messages == 0 and now - t0 >= timeout:
+                        why = f"no sim within --timeout {timeout:g} s"
+                        break
+                    if reconnect_timeout and lost_at is not None and now - lost_at >= reconnect_timeout:
+                        why = f"the lost server did not come back within {reconnect_timeout:g} s"
+                        rc = 1
                         break
                     rec.maybe_flush()
             finally:
@@ -176,14 +261,56 @@ def record(
         say(f"aamcm record: error: {e}")
         rc = 1
     finally:
+        stop.set()  # ends the watch thread
         try:
             rec.close()
         except RecordingError as e:
             say(f"aamcm record: error closing {rec.path}: {e}")
             rc = 1
     size = rec.path.stat().st_size if rec.path.exists() else 0
-    say(f"aamcm record: {why}; wrote {rec.messages} messages ({size / 1e6:.2f} MB) to {rec.path}")
+    lag = f"; at most {max_lag:.2f} s behind" if max_lag > LAG_REPORT_S else ""
+    say(f"aamcm record: {why}; wrote {rec.messages} messages ({size / 1e6:.2f} MB) to {rec.path}"
+        + (f" in {segments} segments" if segments > 1 else "") + lag)
+    if not server_seen and not rec.sim_samples:
+        print(f"aamcm record: warning: never reached sim {sim_id!r}: no server token and no message under "
+              f"{keys.everything()} (is the sim running, with this sim id, at the endpoint?)", file=sys.stderr)
+        rc = 1
     return rc
+
+
+def _touch(path: str | Path) -> None:
+    try:
+        Path(path).write_text(f"{time.time():.3f}\n")
+    except OSError:
+        pass
+
+
+def _watch_server(session, keys: K.Keys, heard: list[float], inbox: queue.SimpleQueue,
+                  stop: threading.Event) -> threading.Thread:
+    """A worker that, when nothing has arrived for LOST_AFTER_S seconds, asks whether the server's token is
+    still there; two misses in a row put ``("quiet",)`` in ``inbox`` (a server lost without a word)."""
+
+    def work() -> None:
+        misses = 0
+        while not stop.wait(1.0):
+            if time.monotonic() - heard[0] < LOST_AFTER_S:
+                misses = 0
+                continue
+            try:
+                alive = any(r.ok is not None for r in session.liveliness().get(keys.server_token(), timeout=1.0))
+            except Exception:
+                alive = False
+            if alive:
+                misses = 0
+                heard[0] = time.monotonic()
+            else:
+                misses += 1
+                if misses == 2:
+                    inbox.put(("quiet",))
+
+    th = threading.Thread(target=work, daemon=True, name="record-watch")
+    th.start()
+    return th
 
 
 def _ask_info(session, sim_id: str, prefix: str, inbox: queue.SimpleQueue, stop: threading.Event,

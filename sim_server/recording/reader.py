@@ -201,6 +201,12 @@ def read_recording(path: str | os.PathLike, *, validate_crcs: bool = True) -> Re
         else:
             if not rec.complete:
                 rec.stop_reason = "no footer: the file ends early"
+    head = rec.meta(layout.META_RECORDING)
+    v = head[0].get("schema_version") if head else None
+    if isinstance(v, int) and v not in layout.READS_SCHEMA_VERSIONS:
+        raise RecordingError(f"{p}: recorded with wire schema version {v}; this aamcm reads version "
+                             f"{', '.join(map(str, layout.READS_SCHEMA_VERSIONS))} (docs/protocol.md, schema version "
+                             "policy): read it with the aamcm release that wrote it")
     return rec
 
 
@@ -235,10 +241,10 @@ def _take(rec: Recording, pending: list[tuple[int, Message]]) -> None:
         key = ch.topic
         if ch.ident_field:
             try:
-                body = msgpack.unpackb(m.data, raw=False, strict_map_key=False)
-                key = layout.key_from_topic(ch.topic, str(body[ch.ident_field]))
+                ids = layout.idents_of(msgpack.unpackb(m.data, raw=False, strict_map_key=False), ch.ident_field)
             except Exception:
-                key = ch.topic
+                ids = None
+            key = layout.key_from_topic(ch.topic, *ids) if ids is not None else ch.topic
         rec.messages.append(RecordedMessage(len(rec.messages), key, ch.kind, m.data, m.log_time, m.publish_time,
                                             m.channel_id))
     pending.clear()

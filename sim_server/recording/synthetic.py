@@ -255,9 +255,12 @@ def synthetic_episode(
             for i in range(len(fr.acids)):
                 yield keys.state(fr.acids[i]), encode(fr.state(i), sim_id, check=False), fr.t
         yield keys.clock(), encode(clock_of(sim), sim_id), sim.t
-        if k in swaps:  # the host switches at a step boundary and says so
+        if k in swaps:  # the host switches at a step boundary and says so; the server passes it on
             new = swaps[k]
-            yield ev("agent_switch", host=host, **{"from": kind, "to": new}, aircraft=list(fr.acids))
+            sw = Event("agent_switch", int(sim.k), float(sim.t), None,
+                       {"host": host, "from": kind, "to": new, "aircraft": list(fr.acids)})
+            yield keys.host_events(host), encode(sw, sim_id), sw.t
+            yield out(sw)
             kind = new
         dropped = set(fallbacks.get(k, ())) & set(fr.acids)
         agent = [a for a in policy.act(sim, fr.acids, k, host) if a.acid not in dropped]

@@ -22,6 +22,15 @@ The recording is replayed **in file order** (the order the server published in):
   id and terminal state), and every flight the core ended before the last recorded sim time must have
   been recorded.
 
+Recordings cut short are verified up to where they stop. A segment (an episode as recorded) that does not
+end with the server's end-of-episode event or a reset by the same server — the file is truncated (a
+recorder killed), the server was lost (its ``server`` presence record says ``alive: false``), a restarted
+server began a new episode (another ``server_session`` in its reset data), or the recording simply
+stopped — is *cut*: every recorded frame, outcome, stack command and terminal event is still checked, but
+a terminal event is required only for flights that ended before the last ``applied`` batch of the segment
+(the server publishes a step's terminal events before it applies the next step), and the result says where
+each cut segment stops. No cut turns into "differs".
+
 The first difference is reported with its step, aircraft and field. Frames recorded before the first
 reset (a recorder started late) cannot be checked and are skipped with a warning. A recorder that missed
 the reset event stores the reset data from the server's ``info`` reply (``aamcm.reset`` metadata with
@@ -96,6 +105,8 @@ class VerifyResult:
     skipped_frames: int = 0
     complete_file: bool = True
     warnings: list[str] = field(default_factory=list)
+    cuts: list[str] = field(default_factory=list)
+    """Where each cut segment stops (one line each)."""
 
     def summary(self) -> str:
         s = (f"{self.frames} frames ({self.states} aircraft states) over {self.steps} steps in "
@@ -106,6 +117,8 @@ class VerifyResult:
             s += f"; {self.skipped_frames} frames before the first reset not checked"
         if not self.complete_file:
             s += "; the file is truncated (checked up to its last complete chunk)"
+        for c in self.cuts:
+            s += f"; {c}"
         return s
 
 
@@ -299,6 +312,11 @@ class _Segment:
         self.pending: dict[int, ActionBatch] = {}
         self.terminal: dict[str, tuple[str, int, float, str | None]] = {}
         self.t_max = 0.0
+        self.t_applied = -1.0  # sim time of the last applied batch: terminal events up to it are all recorded
+        self.k_applied = -1
+        self.ended = False  # the server's end-of-episode event was recorded
+        self.cut = ""  # why the segment is cut ("": not known to be)
+        self.session = data.get("server_session")
         self.missing_batch_warned = False
         self.warnings = warnings
         self.steps = 0
@@ -346,6 +364,8 @@ class Verifier:
                 res.segments += 1
             for m in rec.messages:
                 self._message(m)
+            if self.seg is not None and not self.seg.ended and not self.seg.cut:
+                self.seg.cut = "the file is truncated" if not rec.complete else "the recording stops before the episode ends"
             self._close_segment()
         except _Stop as s:
             res.identical = False
@@ -355,6 +375,13 @@ class Verifier:
         return res
 
     def _message(self, m: RecordedMessage) -> None:
+        if m.kind == "server" and self.seg is not None and not self.seg.ended:
+            try:
+                alive = m.unpack().get("alive")
+            except Exception:
+                alive = None
+            if alive is False and not self.seg.cut:
+                self.seg.cut = "the server was lost"
         if m.kind not in ("events", "frame", "applied", "outcome"):
             if self.seg is not None:
                 self.seg.t_max = max(self.seg.t_max, m.sim_time_s)
@@ -365,6 +392,9 @@ class Verifier:
             self.result.warnings.append(f"message {m.index} on {m.key} does not decode ({e}); skipped")
             return
         if isinstance(msg, Event) and msg.kind == "reset":
+            prev = self.seg
+            if prev is not None and not prev.ended and not prev.cut and prev.session != msg.data.get("server_session"):
+                prev.cut = "a new server started"  # a restarted server: the old one's last step may be unrecorded
             self._close_segment()
             self.seg = _Segment(self.result.segments, dict(msg.data), m, self.scenarios, self.result.warnings)
             self.result.segments += 1
@@ -385,6 +415,9 @@ class Verifier:
         elif isinstance(msg, ActionBatch):
             self._advance(msg.step, m)
             seg.pending[msg.step] = msg
+            if msg.t is not None:
+                seg.t_applied = max(seg.t_applied, float(msg.t))
+            seg.k_applied = max(seg.k_applied, msg.step)
         elif isinstance(msg, Outcome):
             self._advance(msg.step + 1, m)
             exp = seg.outcomes.pop(msg.step, None)
@@ -399,7 +432,9 @@ class Verifier:
                 mm.segment, mm.message = seg.index, m.index
                 raise _Stop(mm)
         elif isinstance(msg, Event):
-            if msg.kind == "terminal":
+            if msg.kind == "info" and msg.data.get("what") in ("window_end", "stopped"):
+                seg.ended = True
+            elif msg.kind == "terminal":
                 flight = str(msg.data.get("flight") or msg.acid)
                 seg.terminal[flight] = (str(msg.data.get("state")), msg.step, msg.t, msg.acid)
             elif msg.kind == "stack":
@@ -503,11 +538,16 @@ class Verifier:
                                          f"flight {flight}", seg.index))
             elif r["terminal"] != state:
                 problems.append(Mismatch(k, t, acid, "terminal", state, r["terminal"], f"flight {flight}", seg.index))
+        # a cut segment may lack the terminal events of its last step: only those before its last applied batch
+        t_sure = seg.t_applied if seg.cut else seg.t_max
         for flight, r in records.items():
-            if flight not in seg.terminal and r["t_end_s"] <= seg.t_max + 1e-6:
+            if flight not in seg.terminal and r["t_end_s"] <= t_sure + 1e-6:
                 problems.append(Mismatch(-1, r["t_end_s"], r["aircraft"], "terminal", "not recorded",
                                          r["terminal"], f"flight {flight}", seg.index))
         self.result.flights += len(seg.terminal)
+        if seg.cut and not problems:
+            self.result.cuts.append(f"episode {seg.index} checked up to step {sim.k} (t = {sim.t:.0f} s), where "
+                                    f"its recording stops: {seg.cut}")
         if problems:
             problems.sort(key=lambda p: p.t)
             p = problems[0]

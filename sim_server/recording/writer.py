@@ -115,6 +115,7 @@ class Recorder:
         self._last_t = 0.0
         self._n_resets = 0
         self.messages = 0
+        self.sim_samples = 0  # messages that came from the wire (not the recorder's presence records)
         self.bytes_in = 0
         self.sim: str | None = sim
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=comp[compression],
@@ -140,7 +141,7 @@ class Recorder:
 
     # ------------------------------------------------------------------ writing
     def write(self, key: str, payload: bytes, sim_time_s: float | None = None,
-              wall_time_ns: int | float | None = None) -> None:
+              wall_time_ns: int | float | None = None, *, _presence: bool = False) -> None:
         """Record one sample published on ``key``.
 
         ``sim_time_s``: sim time [s] of the sample (the MCAP log time); None: the payload's ``t``, else the
@@ -161,8 +162,7 @@ class Recorder:
         if spec.ident_field or spec.kind == "events" or sim_time_s is None:
             body = _unpack(payload)
         if spec.ident_field:
-            got = body.get(spec.ident_field) if isinstance(body, dict) else None
-            if got != spec.ident:  # the payload does not name its key's id: keep the exact key
+            if layout.idents_of(body, spec.ident_field) != spec.ident:  # the payload does not name its key's ids
                 spec = layout.ChannelSpec("raw", key)
         if spec.kind == "raw" and body is None:
             body = _unpack(payload)
@@ -183,6 +183,7 @@ class Recorder:
                 self._writer.add_message(cid, log_time=max(0, int(round(sim_time_s * 1e9))), data=payload,
                                          publish_time=wall, sequence=self.messages & 0xFFFFFFFF)
                 self.messages += 1
+                self.sim_samples += not _presence
                 self.bytes_in += len(payload)
                 if (spec.kind == "events" and self.reset_metadata and isinstance(body, dict)
                         and body.get("event") == "reset"):
@@ -195,7 +196,7 @@ class Recorder:
         """Record a liveliness token of ``key`` appearing (``alive``) or disappearing."""
         payload = msgpack.packb({"v": _schema_version(), "sim": self.sim or "", "kind": layout.PRESENCE_KIND,
                                  "key": key, "alive": bool(alive), "t": self._last_t}, use_bin_type=True)
-        self.write(key, payload, self._last_t, wall_time_ns)
+        self.write(key, payload, self._last_t, wall_time_ns, _presence=True)
 
     def add_metadata(self, name: str, data: dict[str, Any]) -> None:
         """Write a metadata record now (values JSON-encoded)."""

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from agent_client.agents import available
-from protocol import Action, ActionBatch, Reroute, encode
+from protocol import SCHEMA_VERSION, Action, ActionBatch, Reroute, encode
 from protocol.conformance import sample_frame
 from protocol.validation import MAX_PAYLOAD, REASONS
 from protocol.zenoh_config import BLOCK
@@ -73,12 +73,12 @@ def test_every_bad_message_rejected_and_counted(harness):
         step, a0 = f.step, f.acids[0]
         pa = s.declare_publisher(k.actions("raw"), congestion_control=BLOCK)
         pi = s.declare_publisher(k.actions("intruder"), congestion_control=BLOCK)
-        pac = s.declare_publisher(k.action(a0), congestion_control=BLOCK)
+        pac = s.declare_publisher(k.action("raw", a0), congestion_control=BLOCK)
 
         def batch(*acts, host="raw", st=step) -> bytes:
             return encode(ActionBatch(host=host, step=st, actions=list(acts)), sid)
 
-        good = {"v": 1, "sim": sid, "kind": "actions", "host": "raw", "step": step, "actions": [{"acid": a0}]}
+        good = {"v": SCHEMA_VERSION, "sim": sid, "kind": "actions", "host": "raw", "step": step, "actions": [{"acid": a0}]}
         sends = [
             (pa, b"\x00\xffnot msgpack at all", "garbage"),
             (pa, _raw({**good, "v": 99}), "schema_version"),
@@ -94,7 +94,7 @@ def test_every_bad_message_rejected_and_counted(harness):
             (pi, batch(Action(a0, step, 5, host="intruder"), host="intruder"), "not_owner"),
             (pa, _raw({**good, "sim": "someone-else"}), "wrong_sim"),
             # a reroute with a NaN waypoint, sent per aircraft
-            (pac, _raw({"v": 1, "sim": sid, "kind": "action", "acid": a0, "step": step, "host": "raw",
+            (pac, _raw({"v": SCHEMA_VERSION, "sim": sid, "kind": "action", "acid": a0, "step": step, "host": "raw",
                         "reroute": {"vertiport": "JRB", "waypoints": [[math.nan, -74.0]]}}), "non_finite"),
         ]
         for pub, payload, _ in sends:

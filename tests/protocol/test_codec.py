@@ -58,7 +58,7 @@ def test_roundtrip_every_message(name):
     assert type(back) is type(msg)
     assert same(msg, back)
     d = raw(payload)
-    assert d["v"] == SCHEMA_VERSION == 1
+    assert d["v"] == SCHEMA_VERSION == 2
     assert d["sim"] == SIM
     assert d["kind"] == msg.KIND
 
@@ -168,12 +168,12 @@ def test_batch_with_mixed_steps_refused_at_encode():
 
 
 def test_optional_fields_may_be_omitted():
-    d = {"v": 1, "sim": SIM, "kind": "action", "acid": "AC001", "step": 3, "host": "h1"}
+    d = {"v": 2, "sim": SIM, "kind": "action", "acid": "AC001", "step": 3, "host": "h1"}
     a = decode(pack(d))
     assert a == Action("AC001", 3, None, None, "h1", None)
-    d = {"v": 1, "sim": SIM, "kind": "ctl_request", "verb": "info"}
+    d = {"v": 2, "sim": SIM, "kind": "ctl_request", "verb": "info"}
     assert decode(pack(d)) == ControlRequest("info", {})
-    d = {"v": 1, "sim": SIM, "kind": "ctl_reply", "ok": True}
+    d = {"v": 2, "sim": SIM, "kind": "ctl_reply", "ok": True}
     assert decode(pack(d)) == ControlReply(True)
 
 

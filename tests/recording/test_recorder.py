@@ -16,7 +16,7 @@ from mcap.reader import NonSeekingReader, make_reader
 
 from protocol import keys as K
 from protocol.codec import decode, encode
-from protocol.messages import ActionBatch, Event, Frame
+from protocol.messages import Action, ActionBatch, Event, Frame
 from sim_server.cli import main
 from sim_server.recording import Recorder, RecordingError, layout, read_recording
 from tests.recording.reckit import SIM, _cached, synthetic_recording
@@ -49,7 +49,8 @@ def test_one_channel_per_kind_with_schemas(rec_path):
         by_kind.setdefault(c.kind, []).append(c)
     assert all(len(v) == 1 for v in by_kind.values()), by_kind
     assert by_kind["state"][0].topic == f"aamcm/{SIM}/ac/*/state"
-    assert by_kind["actions"][0].topic == f"aamcm/{SIM}/actions/*"
+    assert by_kind["actions"][0].topic == f"aamcm/{SIM}/host/*/actions"
+    assert by_kind["host_events"][0].topic == K.host_events(SIM, "synthetic")  # the host's own agent_switch
     assert by_kind["applied"][0].topic == K.applied(SIM)
     for c in rec.channels.values():
         assert c.message_encoding == "msgpack"
@@ -67,7 +68,7 @@ def test_one_channel_per_kind_with_schemas(rec_path):
 def test_metadata_holds_the_run(rec_path):
     rec = read_recording(rec_path)
     head = rec.meta(layout.META_RECORDING)[0]
-    assert head["format"] == layout.FORMAT and head["schema_version"] == 1
+    assert head["format"] == layout.FORMAT and head["schema_version"] == 2
     resets = rec.meta(layout.META_RESET)
     assert len(resets) == 1
     r = resets[0]
@@ -127,13 +128,17 @@ def test_ident_keys_rebuilt_and_misfits_kept_raw(tmp_path):
     with Recorder(path) as rec:
         rec.write(K.state(SIM, st.acid), good, 5.0, 1)
         rec.write(K.state(SIM, "AC099"), good, 5.0, 2)  # the payload names another aircraft
-        rec.write(K.action(SIM, "AC001"), b"\xc1garbage", None, 3)  # not msgpack at all
+        rec.write(K.action(SIM, "h1", "AC001"), b"\xc1garbage", None, 3)  # not msgpack at all
         rec.write("aamcm/syn/something/new", msgpack.packb({"t": 7.5}), None, 4)
         rec.write_presence(K.host_token(SIM, "h1"), True, 5)
+        act = encode(Action("AC001", 3, 5, host="h1"), SIM)
+        rec.write(K.action(SIM, "h1", "AC001"), act, None, 6)  # both ids of the key in the payload
+        rec.write(K.action(SIM, "h2", "AC001"), act, None, 7)  # the payload names another host than its key
     r = read_recording(path)
-    assert [m.key for m in r.messages] == [K.state(SIM, st.acid), K.state(SIM, "AC099"), K.action(SIM, "AC001"),
-                                           "aamcm/syn/something/new", K.host_token(SIM, "h1")]
-    assert [m.kind for m in r.messages] == ["state", "raw", "raw", "raw", "host"]
+    assert [m.key for m in r.messages] == [K.state(SIM, st.acid), K.state(SIM, "AC099"), K.action(SIM, "h1", "AC001"),
+                                           "aamcm/syn/something/new", K.host_token(SIM, "h1"),
+                                           K.action(SIM, "h1", "AC001"), K.action(SIM, "h2", "AC001")]
+    assert [m.kind for m in r.messages] == ["state", "raw", "raw", "raw", "host", "action", "raw"]
     assert r.messages[3].log_time_ns == 7_500_000_000  # sim time taken from the payload's t
     assert r.messages[2].payload == b"\xc1garbage"
     assert r.messages[4].unpack()["alive"] is True
@@ -156,7 +161,8 @@ def test_record_cli_bad_output_exits_2_before_any_session(tmp_path, capsys):
     blocker.write_text("x")
     rc = main(["record", "--sim-id", "s1", "--connect", "tcp/127.0.0.1:9", "--out", str(blocker / "x.mcap")])
     assert rc == 2
-    assert "cannot record" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--out" in err and "x.mcap" in err and "cannot create the folder" in err
 
 
 def test_not_an_mcap_file(tmp_path):

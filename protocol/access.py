@@ -1,0 +1,295 @@
+"""Who may do what on the aamcm wire: zenoh access-control rules built from roles and identities
+(docs/deploy.md, "The security model").
+
+zenoh enforces the rules in the router (or peer) whose config holds them: an ``access_control`` section
+with ``default_permission: "deny"``, one subject per user name (zenoh's ``usrpwd`` authentication) and,
+per subject, the messages it may send (``ingress``) and receive (``egress``) on which key expressions.
+The key layout of :mod:`protocol.keys` puts everything an agent host sends under
+``<p>/<sim>/host/<host>/``, so the rules of one host's identity name only its own chunk: a host cannot
+act, claim, release or declare presence as another, nor in another sim.
+
+Roles (one identity = one zenoh user):
+
+- ``sim``: publishes the server keys (frame, states, events, clock, applied, outcome, errors), serves
+  ``ctl/*`` and the hosts' ``claim`` / ``release``, declares the server token; hears the hosts.
+- ``agent``: bound to one sim id and one host id; publishes under its own ``host/<host>/``, asks
+  ``info``, claims and releases in its own name, serves its ``swap``, declares its own token; hears all.
+- ``operator``: every server verb (``ctl/*``) and every host's ``swap``; hears all.
+- ``viewer`` / ``recorder``: hear all, ask ``info``; send nothing else.
+- ``router``: a meshed router (several machines): everything under the prefix, both ways.
+
+Nothing here imports zenoh: these are plain dicts that :func:`router_config` wraps into a JSON5 config
+for ``aamcm router`` or ``zenohd`` (``python -m protocol.access --help``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import secrets
+import sys
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from . import keys as K
+
+ROLES: tuple[str, ...] = ("sim", "agent", "operator", "viewer", "recorder", "router")
+
+SERVER_OUTPUTS: tuple[str, ...] = ("frame", "clock", "events", "applied", "outcome", "errors", "ac/*/state")
+"""Keys (relative to ``<p>/<sim>``) that only the sim server publishes."""
+
+LIVELINESS_SEEN = ["liveliness_query", "declare_liveliness_subscriber"]
+
+
+@dataclass(frozen=True)
+class Identity:
+    """One zenoh user and what it is: ``role`` (one of ROLES), the ``sims`` it works on (``*`` = any sim id)
+    and, for an agent, its ``host`` id (its sim is ``sims[0]``)."""
+
+    user: str
+    role: str
+    sims: tuple[str, ...] = ("*",)
+    host: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.role not in ROLES:
+            raise ValueError(f"unknown role {self.role!r}; expected one of {', '.join(ROLES)}")
+        K.check_id(self.user, "user name")
+        if not self.sims:
+            raise ValueError(f"identity {self.user!r}: no sim id")
+        for s in self.sims:
+            if s != "*":
+                K.check_id(s, "sim id")
+        if self.role == "agent":
+            if self.host is None or len(self.sims) != 1 or self.sims[0] == "*":
+                raise ValueError(f"agent identity {self.user!r} needs exactly one sim id and a host id")
+            K.check_id(self.host, "host id")
+        elif self.host is not None:
+            raise ValueError(f"identity {self.user!r}: only agents have a host id")
+
+
+def deployment(sims: Sequence[str] = ("nyc",), hosts: Sequence[str] = ("h1", "h2"), *,
+               server_sims: Sequence[str] = ("*",)) -> list[Identity]:
+    """The identities of a lab: users ``sim`` (serves ``server_sims``), one agent per host id of the first sim
+    (user = host id), ``operator``, ``viewer`` and ``recorder`` (on ``sims``)."""
+    sims = tuple(sims)
+    out = [Identity("sim", "sim", tuple(server_sims))]
+    out += [Identity(h, "agent", (sims[0],), h) for h in hosts]
+    out += [Identity(r, r, sims) for r in ("operator", "viewer", "recorder")]
+    return out
+
+
+def _rule(rid: str, messages: Iterable[str], flow: str, key_exprs: Iterable[str]) -> dict[str, Any]:
+    return {"id": rid, "messages": list(messages), "flows": [flow], "permission": "allow",
+            "key_exprs": list(key_exprs)}
+
+
+def rules_for(ident: Identity, prefix: str = K.PREFIX) -> list[dict[str, Any]]:
+    """The allow-rules of one identity (ids ``<user>-<n>``)."""
+    K.check_prefix(prefix)
+    bases = [f"{prefix}/{s}" for s in ident.sims]
+
+    def under(*rel: str) -> list[str]:
+        return [f"{b}/{r}" for b in bases for r in rel]
+
+    all_keys = under("**")
+    spec: list[tuple[list[str], str, list[str]]] = []
+    role = ident.role
+    if role == "router":
+        every = ["put", "delete", "declare_subscriber", "query", "declare_queryable", "reply", "liveliness_token",
+                 *LIVELINESS_SEEN]
+        spec += [(every, "ingress", all_keys), (every, "egress", all_keys)]
+    elif role == "sim":
+        host_in = under("host/*/actions", "host/*/ac/*/action", "host/*/events")
+        served = under("ctl/*", "host/*/ctl/claim", "host/*/ctl/release")
+        spec += [
+            (["put"], "ingress", under(*SERVER_OUTPUTS)),
+            (["declare_subscriber"], "ingress", host_in),
+            (["put"], "egress", host_in),
+            (["declare_subscriber"], "egress", all_keys),  # publisher matching: who listens to frames, outcomes
+            (["declare_queryable", "reply"], "ingress", served),
+            (["query"], "egress", served),
+            (["liveliness_token"], "ingress", under("server")),
+            (LIVELINESS_SEEN, "ingress", under("host/*/alive")),
+            (["liveliness_token"], "egress", under("host/*/alive")),
+        ]
+    else:
+        # everyone else hears the whole sim and sees who is alive
+        spec += [
+            (["declare_subscriber"], "ingress", all_keys),
+            (["put"], "egress", all_keys),
+            (LIVELINESS_SEEN, "ingress", all_keys),
+            (["liveliness_token"], "egress", all_keys),
+        ]
+        if role == "agent":
+            h = ident.host
+            asks = under("ctl/info", f"host/{h}/ctl/claim", f"host/{h}/ctl/release")
+            spec += [
+                (["put"], "ingress", under(f"host/{h}/actions", f"host/{h}/ac/*/action", f"host/{h}/events",
+                                           f"host/{h}/errors")),
+                (["declare_subscriber"], "egress", all_keys),  # its publishers learn that the server listens
+                (["query"], "ingress", asks),
+                (["reply"], "egress", asks),
+                (["declare_queryable", "reply"], "ingress", under(f"host/{h}/ctl/swap")),
+                (["query"], "egress", under(f"host/{h}/ctl/swap")),
+                (["liveliness_token"], "ingress", under(f"host/{h}/alive")),
+            ]
+        elif role == "operator":
+            asks = under("ctl/*", "host/*/ctl/swap")
+            spec += [(["query"], "ingress", asks), (["reply"], "egress", asks)]
+        else:  # viewer, recorder: read-only verbs only
+            asks = under(*(f"ctl/{v}" for v in K.READ_ONLY_VERBS))
+            spec += [(["query"], "ingress", asks), (["reply"], "egress", asks)]
+    return [_rule(f"{ident.user}-{i}", m, f, k) for i, (m, f, k) in enumerate(spec)]
+
+
+def access_control(identities: Sequence[Identity], prefix: str = K.PREFIX) -> dict[str, Any]:
+    """zenoh's ``access_control`` section: deny by default, one subject and one policy per identity."""
+    users = [i.user for i in identities]
+    dup = sorted({u for u in users if users.count(u) > 1})
+    if dup:
+        raise ValueError(f"user names must be unique: {', '.join(dup)}")
+    rules: list[dict[str, Any]] = []
+    policies = []
+    for ident in identities:
+        r = rules_for(ident, prefix)
+        rules += r
+        policies.append({"rules": [x["id"] for x in r], "subjects": [ident.user]})
+    return {"enabled": True, "default_permission": "deny", "rules": rules,
+            "subjects": [{"id": i.user, "usernames": [i.user]} for i in identities], "policies": policies}
+
+
+def router_config(identities: Sequence[Identity], *, listen: Sequence[str] = ("tcp/0.0.0.0:7447",),
+                  connect: Sequence[str] = (), users_file: str = "/run/secrets/zenoh_users",
+                  tls: dict[str, str] | None = None, prefix: str = K.PREFIX) -> dict[str, Any]:
+    """A router config: ``listen`` / ``connect`` endpoints, multicast scouting off, usrpwd with the
+    ``users_file`` dictionary (``user:password`` lines), the access rules, and optionally TLS (``tls``:
+    ``root_ca_certificate``, ``listen_certificate``, ``listen_private_key``, ... as zenoh names them)."""
+    cfg: dict[str, Any] = {
+        "mode": "router",
+        "listen": {"endpoints": list(listen)},
+        "connect": {"endpoints": list(connect)},
+        "scouting": {"multicast": {"enabled": False}},
+        "transport": {"auth": {"usrpwd": {"dictionary_file": users_file}}},
+        "access_control": access_control(identities, prefix),
+    }
+    if tls:
+        cfg["transport"]["link"] = {"tls": dict(tls)}
+    return cfg
+
+
+def client_config(user: str, *, connect: Sequence[str] = ("tcp/router:7447",),
+                  tls_ca: str | None = None) -> dict[str, Any]:
+    """A client config for ``user``: client mode, the router's endpoint, multicast scouting off. The password
+    is not in it: it comes from ``AAMCM_ZENOH_PASSWORD`` or the file named by ``AAMCM_ZENOH_PASSWORD_FILE``
+    (``protocol.zenoh_config``), or from ``transport/auth/usrpwd/password`` of a copy kept private."""
+    cfg: dict[str, Any] = {
+        "mode": "client",
+        "connect": {"endpoints": list(connect)},
+        "scouting": {"multicast": {"enabled": False}},
+        "transport": {"auth": {"usrpwd": {"user": K.check_id(user, "user name")}}},
+    }
+    if tls_ca:
+        cfg["transport"]["link"] = {"tls": {"root_ca_certificate": tls_ca}}
+    return cfg
+
+
+def to_json5(cfg: dict[str, Any], comment: str = "") -> str:
+    """``cfg`` as a JSON5 document (JSON with a ``//`` comment header), as zenoh reads it."""
+    head = "".join(f"// {line}\n".replace("//  ", "// ").rstrip(" ") for line in comment.splitlines())
+    return head + json.dumps(cfg, indent=2) + "\n"
+
+
+def new_password() -> str:
+    """A random password (32 url-safe characters, ~190 bits)."""
+    return secrets.token_urlsafe(24)
+
+
+def write_secrets(folder: str | Path, users: Sequence[str], *, overwrite: bool = False) -> list[Path]:
+    """Write ``folder/zenoh_users`` (the router's ``user:password`` dictionary) and ``folder/<user>_password``
+    (one per user, what its process reads through ``AAMCM_ZENOH_PASSWORD_FILE``), mode 0600. Refuses to
+    overwrite existing files unless ``overwrite``. Returns the files written."""
+    d = Path(folder)
+    d.mkdir(parents=True, exist_ok=True)
+    files = [d / "zenoh_users"] + [d / f"{u}_password" for u in users]
+    existing = [str(f) for f in files if f.exists()]
+    if existing and not overwrite:
+        raise FileExistsError(f"{existing[0]} exists already (remove it, or pass --overwrite)")
+    pws = {K.check_id(u, "user name"): new_password() for u in users}
+    for f, text in [(files[0], "".join(f"{u}:{p}\n" for u, p in pws.items()))] + \
+                   [(d / f"{u}_password", p + "\n") for u, p in pws.items()]:
+        f.write_text(text)
+        f.chmod(0o600)
+    return files
+
+
+COMPOSE_HEADER = """aamcm: zenoh router of the docker compose deployment (docker/compose.yaml), secured.
+Generated by: python -m protocol.access router --sim nyc --hosts h1,h2 --out docker/zenoh/router.json5
+usrpwd: users and passwords in the mounted secret /run/secrets/zenoh_users (user:password lines);
+access control: deny by default; roles sim, agent (h1, h2 of sim nyc), operator, viewer, recorder
+(docs/deploy.md). Read by zenohd (eclipse/zenoh) and by `aamcm router --zenoh-config`."""
+
+
+def _parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(prog="python -m protocol.access", description=__doc__.split("\n")[0])
+    sub = ap.add_subparsers(dest="what", required=True)
+    r = sub.add_parser("router", help="write a secured router config (JSON5)")
+    r.add_argument("--sim", action="append", default=None, metavar="ID",
+                   help="sim id the agents, operator, viewer and recorder work on (repeatable; default nyc)")
+    r.add_argument("--hosts", default="h1,h2", help="agent host ids of the first --sim, comma-separated")
+    r.add_argument("--listen", action="append", default=None, metavar="ENDPOINT")
+    r.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+                   help="another router to mesh with")
+    r.add_argument("--users-file", default="/run/secrets/zenoh_users")
+    r.add_argument("--mesh-user", action="append", default=[], metavar="USER",
+                   help="user name of a meshed router (role router)")
+    r.add_argument("--tls-dir", default=None, metavar="DIR",
+                   help="TLS: ca.pem, router.pem and router-key.pem in DIR (listen on tls/ endpoints)")
+    r.add_argument("--out", default="-")
+    c = sub.add_parser("client", help="write a client config for one user (JSON5)")
+    c.add_argument("user")
+    c.add_argument("--connect", action="append", default=None, metavar="ENDPOINT")
+    c.add_argument("--tls-ca", default=None, metavar="FILE")
+    c.add_argument("--out", default="-")
+    s = sub.add_parser("secrets", help="write random passwords: DIR/zenoh_users and DIR/<user>_password")
+    s.add_argument("dir")
+    s.add_argument("--users", default="sim,h1,h2,operator,viewer,recorder")
+    s.add_argument("--overwrite", action="store_true")
+    return ap.parse_args(argv)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    a = _parse_args(argv)
+    if a.what == "secrets":
+        files = write_secrets(a.dir, [u.strip() for u in a.users.split(",") if u.strip()], overwrite=a.overwrite)
+        print(f"wrote {', '.join(str(f) for f in files)}")
+        return 0
+    if a.what == "router":
+        sims = a.sim or ["nyc"]
+        idents = deployment(sims, [h.strip() for h in a.hosts.split(",") if h.strip()])
+        idents += [Identity(u, "router", tuple(sims)) for u in a.mesh_user]
+        tls = None
+        if a.tls_dir:
+            d = a.tls_dir.rstrip("/")
+            tls = {"root_ca_certificate": f"{d}/ca.pem", "listen_certificate": f"{d}/router.pem",
+                   "listen_private_key": f"{d}/router-key.pem"}
+        cfg = router_config(idents, listen=a.listen or ["tcp/0.0.0.0:7447"], connect=a.connect,
+                            users_file=a.users_file, tls=tls)
+        comment = COMPOSE_HEADER if sims == ["nyc"] and a.hosts == "h1,h2" and not tls and not a.mesh_user else \
+            "aamcm: secured zenoh router config (python -m protocol.access router); see docs/deploy.md"
+        text = to_json5(cfg, comment)
+    else:
+        cfg = client_config(a.user, connect=a.connect or ["tcp/router:7447"], tls_ca=a.tls_ca)
+        text = to_json5(cfg, f"aamcm: zenoh client config of user {a.user!r} (password from AAMCM_ZENOH_PASSWORD"
+                             "_FILE or AAMCM_ZENOH_PASSWORD); see docs/deploy.md")
+    if a.out == "-":
+        sys.stdout.write(text)
+    else:
+        Path(a.out).write_text(text)
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
