@@ -18,7 +18,9 @@ Credentials (zenoh's ``usrpwd``, docs/deploy.md) never come from the command lin
 - ``AAMCM_ZENOH_USER``: the user name of this process;
 - ``AAMCM_ZENOH_PASSWORD_FILE``: a file holding its password (e.g. a docker secret), or
   ``AAMCM_ZENOH_PASSWORD``: the password itself;
-- ``AAMCM_ZENOH_USERS_FILE``: a router's ``user:password`` dictionary.
+- ``AAMCM_ZENOH_USERS_FILE``: a router's ``user:password`` dictionary;
+- ``AAMCM_ZENOH_TLS_ROOT_CA``, ``AAMCM_ZENOH_TLS_CERT``, ``AAMCM_ZENOH_TLS_KEY``: TLS files (the CA that
+  signed the router's certificate; a router's own certificate and private key).
 
 :func:`explain_open_failure` turns zenoh's "Unable to connect" into one line that says whether nothing
 listens at the endpoint or the router there refused the session (wrong or missing credentials, TLS).
@@ -51,7 +53,13 @@ ENV_USER = "AAMCM_ZENOH_USER"
 ENV_PASSWORD = "AAMCM_ZENOH_PASSWORD"
 ENV_PASSWORD_FILE = "AAMCM_ZENOH_PASSWORD_FILE"
 ENV_USERS_FILE = "AAMCM_ZENOH_USERS_FILE"
-ENV_VARS = (ENV_USER, ENV_PASSWORD, ENV_PASSWORD_FILE, ENV_USERS_FILE)
+ENV_TLS = {
+    "AAMCM_ZENOH_TLS_ROOT_CA": "transport/link/tls/root_ca_certificate",
+    "AAMCM_ZENOH_TLS_CERT": "transport/link/tls/listen_certificate",
+    "AAMCM_ZENOH_TLS_KEY": "transport/link/tls/listen_private_key",
+}
+"""TLS files from the environment -> the zenoh config keys they set."""
+ENV_VARS = (ENV_USER, ENV_PASSWORD, ENV_PASSWORD_FILE, ENV_USERS_FILE, *ENV_TLS)
 """Environment variables that carry credentials (they override the config file)."""
 
 
@@ -108,10 +116,7 @@ def make_config(
         path = os.fspath(config_file)
         if not os.path.isfile(path):
             raise ValueError(f"zenoh config file {path!r} does not exist")
-        try:
-            cfg = zenoh.Config.from_file(path)
-        except zenoh.ZError as e:
-            raise ValueError(f"zenoh config file {path!r}: {e}") from None
+        cfg = _from_file(path)
     else:
         cfg = zenoh.Config()
     if mode is not None:
@@ -127,6 +132,61 @@ def make_config(
         _insert(cfg, "connect/endpoints", [])
     _insert(cfg, "scouting/multicast/enabled", False)
     apply_credentials(cfg, os.environ, source=os.fspath(config_file) if config_file is not None else None)
+    return cfg
+
+
+def _json5_subset(text: str) -> object:
+    """JSON with ``//`` and ``/* */`` comments and trailing commas (what our shipped configs use), or None."""
+    out, i, n, in_str = [], 0, len(text), False
+    while i < n:
+        c = text[i]
+        if in_str:
+            out.append(c)
+            if c == "\\" and i + 1 < n:
+                out.append(text[i + 1])
+                i += 1
+            elif c == '"':
+                in_str = False
+        elif c == '"':
+            in_str = True
+            out.append(c)
+        elif text.startswith("//", i):
+            j = text.find("\n", i)
+            i = n if j < 0 else j
+            continue
+        elif text.startswith("/*", i):
+            j = text.find("*/", i + 2)
+            i = n if j < 0 else j + 2
+            continue
+        else:
+            out.append(c)
+        i += 1
+    try:
+        return json.loads(re.sub(r",(\s*[}\]])", r"\1", "".join(out)))
+    except ValueError:
+        return None
+
+
+def _from_file(path: str) -> zenoh.Config:
+    """``zenoh.Config.from_file``; a file that names a usrpwd user whose password comes from the environment
+    (zenoh refuses a user without a password) is read without it, and the user put back afterwards."""
+    try:
+        return zenoh.Config.from_file(path)
+    except zenoh.ZError as e:
+        err = str(e).split(" at /", 1)[0]
+    try:
+        doc = _json5_subset(open(path, encoding="utf-8").read())  # noqa: SIM115
+    except OSError as e:
+        raise ValueError(f"zenoh config file {path!r}: {e.strerror or e}") from None
+    up = doc.get("transport", {}).get("auth", {}).get("usrpwd") if isinstance(doc, dict) else None
+    if not (isinstance(up, dict) and up.get("user") and not up.get("password")):
+        raise ValueError(f"zenoh config file {path!r}: {err[:300]}")
+    user = up.pop("user")
+    try:
+        cfg = zenoh.Config.from_json5(json.dumps(doc))
+    except zenoh.ZError as e:
+        raise ValueError(f"zenoh config file {path!r}: {str(e).split(' at /', 1)[0][:300]}") from None
+    _insert(cfg, "transport/auth/usrpwd/user", user)
     return cfg
 
 
@@ -161,6 +221,12 @@ def apply_credentials(cfg: zenoh.Config, env: Mapping[str, str], *, source: str 
         if not os.path.isfile(users):
             raise ValueError(f"{ENV_USERS_FILE}={users}: no such file")
         _insert(cfg, "transport/auth/usrpwd/dictionary_file", os.path.abspath(users))
+    for var, key in ENV_TLS.items():
+        f = env.get(var)
+        if f:
+            if not os.path.isfile(f):
+                raise ValueError(f"{var}={f}: no such file")
+            _insert(cfg, key, os.path.abspath(f))
     u = _get(cfg, "transport/auth/usrpwd/user")
     if u and not _get(cfg, "transport/auth/usrpwd/password"):
         where = f"{source} names" if source else f"{ENV_USER} names"

@@ -79,7 +79,7 @@ def check_schedule(sim: Any, *, seed: int, day: int) -> None:
     first departures all fall after a short window, leaves nothing to fly."""
     cfg = sim.config
     window_s = cfg.traffic.window_h * 3600.0
-    if sim.horizon_k < 1:
+    if sim.horizon_k < 1 or window_s < cfg.decision_dt_s:
         raise ConfigError(f"--window-h {cfg.traffic.window_h:g} is shorter than one decision interval "
                           f"({cfg.decision_dt_s:g} s = {cfg.decision_dt_s / 3600:.4f} h)")
     if len(sim.flights.departure_s) == 0:

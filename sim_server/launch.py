@@ -1,6 +1,7 @@
-"""Starting and stopping the processes of a session on one machine: the sim server, agent hosts (and, later,
-a recorder), each a fresh ``python -m sim_server.cli ...`` (never a fork of a process holding a zenoh
-session). Used by ``aamcm demo``, the integration tests and the benchmarks.
+"""Starting and stopping the processes of a session on one machine: a zenoh router, the sim server, agent hosts
+and a recorder, each a fresh ``python -m sim_server.cli ...`` (never a fork of a process holding a zenoh
+session). Used by ``aamcm demo``, the integration tests and the benchmarks. ``env`` adds environment
+variables to one process (credentials: ``AAMCM_ZENOH_USER``, ``AAMCM_ZENOH_PASSWORD_FILE``, ...).
 
     port = free_port()
     sim = start_sim("s1", port, "--wait-hosts", "1", "--exit-at-end")
@@ -36,8 +37,9 @@ def endpoint(port: int) -> str:
     return f"tcp/127.0.0.1:{port}"
 
 
-def _env() -> dict[str, str]:
+def _env(extra: dict[str, str] | None = None) -> dict[str, str]:
     env = dict(os.environ)
+    env.update(extra or {})
     pp = env.get("PYTHONPATH", "")
     if str(ROOT) not in pp.split(os.pathsep):
         env["PYTHONPATH"] = os.pathsep.join([str(ROOT)] + ([pp] if pp else []))
@@ -46,10 +48,15 @@ def _env() -> dict[str, str]:
 
 
 def start(args: Sequence[str], *, stdout: IO | int | None = None, stderr: IO | int | None = None,
-          cwd: str | os.PathLike | None = None) -> subprocess.Popen:
+          cwd: str | os.PathLike | None = None, env: dict[str, str] | None = None) -> subprocess.Popen:
     """``python -m sim_server.cli ARGS...`` as a new process (text mode)."""
-    return subprocess.Popen([sys.executable, "-m", "sim_server.cli", *map(str, args)], env=_env(), cwd=cwd,
+    return subprocess.Popen([sys.executable, "-m", "sim_server.cli", *map(str, args)], env=_env(env), cwd=cwd,
                             stdout=stdout, stderr=stderr, text=True, start_new_session=False)
+
+
+def start_router(port: int, *extra: str, **kw) -> subprocess.Popen:
+    """``aamcm router`` listening on ``tcp/127.0.0.1:<port>``; ``extra``: more flags (``--zenoh-config FILE``)."""
+    return start(["router", "--listen", endpoint(port), *extra], **kw)
 
 
 def start_sim(sim_id: str, port: int, *extra: str, **kw) -> subprocess.Popen:

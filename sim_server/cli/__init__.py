@@ -20,6 +20,7 @@ SUBCOMMANDS = {
     "agent": "agent_client.cli.agent",
     "ctl": "sim_server.cli.ctl",
     "record": "sim_server.cli.record",
+    "router": "sim_server.cli.router",
     "replay": "sim_server.cli.replay",
     "verify": "sim_server.cli.verify",
     "export": "sim_server.cli.export",

@@ -17,14 +17,16 @@ from pathlib import Path
 
 from sim_server.core.tasks import TASKS
 
+from .common import check_output, check_scenario, seed_int
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("demo", help="fly one 3-h window of the default scenario and report")
     p.add_argument("--agent", default="heuristic", help="agent kind[:checkpoint] (default: heuristic)")
     p.add_argument("--task", default="T3", choices=TASKS)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--day", type=int, default=0)
-    p.add_argument("--scenario", default="nyc")
+    p.add_argument("--seed", type=seed_int, default=0, help="seed, 0..2**63-1")
+    p.add_argument("--day", type=seed_int, default=0, help="traffic day, 0..2**63-1")
+    p.add_argument("--scenario", default="nyc", help="shipped scenario name or a scenario folder")
     p.add_argument("--out", default="out/demo", help="output folder")
     p.add_argument("--inprocess", action="store_true", help="run the core in this process (no zenoh)")
     p.add_argument("--timeout", type=float, default=1800.0, help="give up after this many seconds (zenoh path)")
@@ -36,8 +38,9 @@ def run(args: argparse.Namespace) -> int:
     kind, _ = parse_kind(args.agent)
     if kind not in available():
         raise ValueError(f"unknown agent kind {kind!r}; available: {', '.join(sorted(available()))}")
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    # every input is checked here, before any process starts
+    args.scenario = check_scenario(args.scenario)
+    out = check_output(args.out, "--out", folder=True)
     return _inprocess(args, kind, out) if args.inprocess else _over_zenoh(args, out)
 
 

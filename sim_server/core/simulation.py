@@ -234,6 +234,8 @@ class Simulation:
     def _spawn_due(self) -> np.ndarray:
         st = self.state
         nf = st.next_flight
+        if len(self.flights.departure_s) == 0:  # nobody departs within the window: nothing ever spawns
+            return np.zeros(0, dtype=np.int64)
         dep = np.where(nf >= 0, self.flights.departure_s[np.maximum(nf, 0)], np.inf)
         due = (~st.active) & (nf >= 0) & (dep <= self.t) & (st.free_at + self.config.traffic.turnaround_s <= self.t)
         due &= ~self.done[st.ep]
