@@ -500,6 +500,10 @@ class AgentHost:
             self._touch_health()
             if self._server_gone.is_set():
                 self._server_gone.clear()
+                # zenoh may deliver the token's removal before the server's last events: give them a moment
+                t_end = time.monotonic() + 0.5
+                while not self._server_ended and time.monotonic() < t_end:
+                    time.sleep(0.05)
                 if self._server_ended:
                     self.out(f"host {self.host}: the sim server went away at the end of its run; stopping")
                     self._server_gone.set()

@@ -71,13 +71,14 @@ class Identity:
 
 
 def deployment(sims: Sequence[str] = ("nyc",), hosts: Sequence[str] = ("h1", "h2"), *,
-               server_sims: Sequence[str] = ("*",)) -> list[Identity]:
-    """The identities of a lab: users ``sim`` (serves ``server_sims``), one agent per host id of the first sim
-    (user = host id), ``operator``, ``viewer`` and ``recorder`` (on ``sims``)."""
-    sims = tuple(sims)
-    out = [Identity("sim", "sim", tuple(server_sims))]
-    out += [Identity(h, "agent", (sims[0],), h) for h in hosts]
-    out += [Identity(r, r, sims) for r in ("operator", "viewer", "recorder")]
+               lab_sims: Sequence[str] = ("*",)) -> list[Identity]:
+    """The identities of a lab: users ``sim``, ``operator``, ``viewer`` and ``recorder`` working on
+    ``lab_sims`` (``*``: any sim id on this router), and one agent per host id (user = host id), bound to the
+    first of ``sims``."""
+    lab = tuple(lab_sims)
+    out = [Identity("sim", "sim", lab)]
+    out += [Identity(h, "agent", (tuple(sims)[0],), h) for h in hosts]
+    out += [Identity(r, r, lab) for r in ("operator", "viewer", "recorder")]
     return out
 
 
@@ -315,7 +316,9 @@ def _parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     sub = ap.add_subparsers(dest="what", required=True)
     r = sub.add_parser("router", help="write a secured router config (JSON5)")
     r.add_argument("--sim", action="append", default=None, metavar="ID",
-                   help="sim id the agents, operator, viewer and recorder work on (repeatable; default nyc)")
+                   help="sim id of the agent hosts (default nyc)")
+    r.add_argument("--lab-sim", action="append", default=None, metavar="ID",
+                   help="sim ids the sim, operator, viewer and recorder users work on (repeatable; default *: any)")
     r.add_argument("--hosts", default="h1,h2", help="agent host ids of the first --sim, comma-separated")
     r.add_argument("--listen", action="append", default=None, metavar="ENDPOINT")
     r.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
@@ -367,8 +370,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     if a.what == "router":
         sims = a.sim or ["nyc"]
-        idents = deployment(sims, [h.strip() for h in a.hosts.split(",") if h.strip()])
-        idents += [Identity(u, "router", tuple(sims)) for u in a.mesh_user]
+        lab = a.lab_sim or ["*"]
+        idents = deployment(sims, [h.strip() for h in a.hosts.split(",") if h.strip()], lab_sims=lab)
+        idents += [Identity(u, "router", tuple(lab)) for u in a.mesh_user]
         tls = TLS_SECRETS if a.tls else None
         cfg = router_config(idents, listen=a.listen or ["tcp/0.0.0.0:7447"], connect=a.connect,
                             users_file=a.users_file, tls=tls)

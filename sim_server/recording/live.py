@@ -143,6 +143,7 @@ def record(
     server_seen = False
     server_alive = False
     lost_at: float | None = None
+    gone_at: float | None = None  # the server's token went away then, and no end event has come yet
     segments = 1
     info_asked: threading.Thread | None = None
     watch: threading.Thread | None = None
@@ -184,6 +185,8 @@ def record(
                                 say(f"aamcm record: behind by {lag:.1f} s ({inbox.qsize()} samples waiting)")
                             if key == keys.events() and is_end_event(payload):
                                 ended = True
+                                if gone_at is not None:  # the token went first: an end all the same
+                                    server_alive, gone_at = False, None
                                 if until_end and end_at is None:
                                     end_at = time.monotonic()
                         elif item[0] == "i":
@@ -196,7 +199,9 @@ def record(
                             _, key, alive, wall = item
                             rec.write_presence(key, alive, wall)
                             if key == keys.server_token():
-                                if alive and not server_alive:
+                                if alive and gone_at is not None:
+                                    gone_at = None  # back before it counted as lost
+                                elif alive and not server_alive:
                                     server_alive = True
                                     if server_seen:
                                         segments += 1
@@ -211,18 +216,21 @@ def record(
                                     if info_asked is None:
                                         info_asked = _ask_info(session, sim_id, prefix, inbox, stop)
                                 elif not alive and server_alive:
-                                    if ended:
-                                        server_alive = False
-                                        if until_end and end_at is None:
-                                            end_at = time.monotonic()
-                                    else:
-                                        lost("its liveliness token went away")
+                                    gone_at = time.monotonic()  # lost, unless its end event follows at once
                         n += 1
                         try:
                             item = inbox.get_nowait() if n < 10_000 else None
                         except queue.Empty:
                             item = None
                     now = time.monotonic()
+                    if gone_at is not None and now - gone_at >= END_GRACE_S:
+                        # the token went and no end-of-episode event came (zenoh may deliver the token's removal
+                        # before the last samples; END_GRACE_S tells the two apart)
+                        gone_at = None
+                        if ended:
+                            server_alive = False
+                        else:
+                            lost("its liveliness token went away")
                     if health_file is not None and now - health_t >= 1.0:
                         health_t = now
                         _touch(health_file)

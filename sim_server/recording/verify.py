@@ -433,7 +433,8 @@ class Verifier:
                 raise _Stop(mm)
         elif isinstance(msg, Event):
             if msg.kind == "info" and msg.data.get("what") in ("window_end", "stopped"):
-                seg.ended = True
+                seg.ended = True  # the server flushed every event of the episode before this one
+                seg.cut = ""
             elif msg.kind == "terminal":
                 flight = str(msg.data.get("flight") or msg.acid)
                 seg.terminal[flight] = (str(msg.data.get("state")), msg.step, msg.t, msg.acid)
