@@ -53,14 +53,21 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
-def main(argv: list[str] | None = None) -> int:
-    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+def build_parser() -> tuple[argparse.ArgumentParser, dict[str, object]]:
+    """The ``aamcm`` argument parser with every subcommand, and the subcommand modules by name (what a test
+    uses to check that a command line, e.g. one of docker/compose.yaml, parses)."""
     parser = _Parser(prog="aamcm", description="Contingency-management testbed for AAM traffic.")
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more logging (-v info, -vv debug)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     mods = _available()
     for mod in mods.values():
         mod.add_parser(sub)
+    return parser, mods
+
+
+def main(argv: list[str] | None = None) -> int:
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    parser, mods = build_parser()
     args = parser.parse_args(argv)
     if args.verbose:
         logging.getLogger().setLevel(logging.DEBUG if args.verbose > 1 else logging.INFO)
