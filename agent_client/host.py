@@ -185,6 +185,8 @@ class AgentHost:
             self._reject(e, key)
             return
         with self._lock:
+            if self._session is None:  # stopping: the publishers are going away
+                return
             self._new_step(frame.step, frame.t)
             owners = frame.owners
             if owners is not None:
@@ -237,6 +239,8 @@ class AgentHost:
                 i = j
 
     def _act_states(self, group: list[tuple[str, OwnshipState]]) -> None:
+        if self._session is None:  # stopping
+            return
         st0 = group[0][1]
         if st0.step != self._last_step:
             self._new_step(st0.step, st0.t)

@@ -181,6 +181,7 @@ class SimServer(InboundMessages, ControlVerbs):
         self.host_counters: dict[str, Counter[str]] = {}  # actions accepted / late per host
         self.server_session = secrets.token_hex(8)  # tells a restarted server's episodes from a reset's
         self._deadline_s = opts.lockstep_timeout  # the collection deadline of the open step [s]
+        self._late_steps: dict[str, int] = {}  # host -> steps it missed the deadline in (warnings are throttled)
         self._health_t = 0.0
         self.ownership = Ownership()
         self.alive: set[str] = set()
@@ -552,7 +553,7 @@ class SimServer(InboundMessages, ControlVerbs):
             self._pump(0)
         else:  # realtime
             deadline = self._rt_deadline()
-            self._deadline_s = max(0.0, deadline - self._t_open)
+            self._deadline_s = self.sim.config.decision_dt_s / self.opts.speed  # one step of wall time
             while not self._stop and self.episode == ep:
                 left = deadline - time.perf_counter()
                 if left <= 0:
@@ -656,8 +657,11 @@ class SimServer(InboundMessages, ControlVerbs):
                 self._event("fallback", acid=group[0] if len(group) == 1 else None, reason=reason, host=host,
                             agent=fb, aircraft=group, episode=self.episode)
                 if reason == "timeout":
-                    log.warning("step %d: no action from host %s for %d aircraft within the %s deadline of %s: "
-                                "fallback %s", self.sim.k, host, len(group), self.mode, _fmt_s(self._deadline_s), fb)
+                    n = self._late_steps[host] = self._late_steps.get(host, 0) + 1
+                    if not n & (n - 1):  # 1st, 2nd, 4th, 8th, ... time: a slow host does not flood the log
+                        log.warning("step %d: no action from host %s for %d aircraft within the %s deadline of %s "
+                                    "(%d steps so far): fallback %s", self.sim.k, host, len(group), self.mode,
+                                    _fmt_s(self._deadline_s), n, fb)
 
     def _after_step(self, res) -> None:
         sim = self.sim

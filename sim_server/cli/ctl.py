@@ -8,7 +8,7 @@ import sys
 
 from sim_server.core.tasks import TASKS
 
-from .common import add_common_zenoh, endpoints, energy_range, ident
+from .common import add_common_zenoh, check_zenoh_config, endpoints, energy_range, ident, seed_int
 
 VERBS = ("info", "reset", "step", "pause", "resume", "stack", "claim", "release")
 
@@ -20,8 +20,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--sim-id", required=True, type=ident)
     p.add_argument("verb", choices=VERBS)
     p.add_argument("rest", nargs="*", help="step: N; stack: the command; claim/release: HOST [PATTERN...]")
-    p.add_argument("--seed", type=int, default=None, help="reset: seed")
-    p.add_argument("--day", type=int, default=None, help="reset: traffic day")
+    p.add_argument("--seed", type=seed_int, default=None, help="reset: seed, 0..2**63-1")
+    p.add_argument("--day", type=seed_int, default=None, help="reset: traffic day, 0..2**63-1")
     p.add_argument("--task", choices=TASKS, default=None, help="reset: task")
     p.add_argument("--energy", type=energy_range, default=None, metavar="LO-HI", help="reset: energy range [kWh]")
     p.add_argument("--scenario", default=None, help="reset: scenario name or folder")
@@ -72,6 +72,7 @@ def run(args: argparse.Namespace) -> int:
     if not connect and not args.zenoh_config:
         raise ValueError("--connect ENDPOINT is required (e.g. tcp/127.0.0.1:7447)")
     verb, req = _request(args)
+    check_zenoh_config(args)
     timeout = args.timeout or (10.0 + (req.get("n", 1) * 2.5 if verb == "step" else 0.0))
     try:
         with open_session(lambda: make_config(mode=args.zenoh_mode, connect=connect,
