@@ -451,8 +451,8 @@ class _ReplayCtl:
                         "action_names": list(ACTION_NAMES), "obs_dim": OBS_DIM, "feature_names": list(FEATURE_NAMES),
                         "decision_interval_s": (self.reset.get("config") or {}).get("decision_dt_s", 5.0),
                         "vertiports": self.vertiports})
-                elif req.verb in ("claim", "release"):
-                    host = req.args.get("host")
+                elif req.verb in K.SERVER_HOST_VERBS:
+                    host = K.parse(key).host  # the key's host, as the server takes it
                     with self.lock:
                         if req.verb == "claim" and isinstance(host, str):
                             self.claims.pop(host, None)
@@ -524,6 +524,8 @@ def replay(
         try:
             if serve_ctl:
                 decl.append(session.declare_queryable(keys.all_ctl(), ctl))
+                for verb in K.SERVER_HOST_VERBS:  # claims and releases come on the host's own key
+                    decl.append(session.declare_queryable(keys.all_host_ctl(verb), ctl))
                 decl.append(session.liveliness().declare_token(keys.server_token()))
             for m in msgs:
                 key = m.key if new_sim is None else _rename(m.key, b"", prefix, sim)[0]

@@ -38,17 +38,21 @@ def test_doc_mentions_every_key_kind_reason_and_kind():
         assert f"`{v}`" in text
     for key in (
         "ac/<acid>/state",
-        "ac/<acid>/action",
+        "host/<host>/ac/<acid>/action",
         "/frame",
-        "actions/<host>",
+        "host/<host>/actions",
         "/events",
         "/clock",
         "/applied",
         "/outcome",
         "/errors",
         "ctl/<verb>",
+        "host/<host>/events",
+        "host/<host>/errors",
+        "host/<host>/ctl/claim",
+        "host/<host>/ctl/release",
         "host/<host>/ctl/swap",
-        "hosts/<host>",
+        "host/<host>/alive",
         "<sim>/server",
     ):
         assert key in text, key

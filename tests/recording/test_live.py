@@ -85,7 +85,7 @@ def test_session_recording_holds_the_swap_and_the_fallbacks(session):
     assert any(e.data.get("why") == "host_lost" for e in by_kind.get("release", []))
     assert by_kind["info"][-1].data["what"] == "window_end"
     presence = [m.unpack() for m in rec.of_kind("host")]
-    assert [p["alive"] for p in presence if p["key"].endswith("/h1")][-1] is False
+    assert [p["alive"] for p in presence if p["key"].endswith("/host/h1/alive")][-1] is False
 
 
 def test_session_recording_verifies(session):
@@ -125,7 +125,7 @@ def test_replay_publishes_the_recording_again_and_an_agent_can_fly_it(session, t
     assert all(set(f.owners) <= {"under-test"} for f in got)  # the replay hands the aircraft to the claimant
     assert "published" in (tmp_path / "replay.log").read_text()
     # the agent under test answered the replayed frames (open loop: the replay ignores its actions)
-    assert any(m.key.endswith("/actions/under-test") for m in again_rec.messages)
+    assert any(m.key.endswith("/host/under-test/actions") for m in again_rec.messages)
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
@@ -136,8 +136,9 @@ def test_record_stops_cleanly_on_a_signal(tmp_path, sig):
     try:
         wait_line(tmp_path / "record.log", "recording", [rec])
         rec.send_signal(sig)
-        assert rec.wait(20) == 0, (tmp_path / "record.log").read_text()
+        assert rec.wait(20) == 1, (tmp_path / "record.log").read_text()  # it never reached a sim: it says so
     finally:
         launch.stop(rec)
+    assert "warning: never reached sim 'nobody'" in (tmp_path / "record.log").read_text()
     r = read_recording(out)
-    assert r.complete and r.messages == []
+    assert r.complete and r.messages == []  # closed cleanly all the same
