@@ -52,6 +52,9 @@ class Identity:
     role: str
     sims: tuple[str, ...] = ("*",)
     host: str | None = None
+    cert_cn: str | None = None
+    """A meshed router that this router connects to: known by the common name of its TLS certificate (the
+    router that is connected to authenticates the other by its user name; the one that connects cannot)."""
 
     def __post_init__(self) -> None:
         if self.role not in ROLES:
@@ -68,6 +71,8 @@ class Identity:
             K.check_id(self.host, "host id")
         elif self.host is not None:
             raise ValueError(f"identity {self.user!r}: only agents have a host id")
+        if self.cert_cn is not None and self.role != "router":
+            raise ValueError(f"identity {self.user!r}: only meshed routers are known by a certificate name")
 
 
 def deployment(sims: Sequence[str] = ("nyc",), hosts: Sequence[str] = ("h1", "h2"), *,
@@ -159,7 +164,8 @@ def access_control(identities: Sequence[Identity], prefix: str = K.PREFIX) -> di
         rules += r
         policies.append({"rules": [x["id"] for x in r], "subjects": [ident.user]})
     return {"enabled": True, "default_permission": "deny", "rules": rules,
-            "subjects": [{"id": i.user, "usernames": [i.user]} for i in identities], "policies": policies}
+            "subjects": [{"id": i.user, "cert_common_names": [i.cert_cn]} if i.cert_cn else
+                         {"id": i.user, "usernames": [i.user]} for i in identities], "policies": policies}
 
 
 def router_config(identities: Sequence[Identity], *, listen: Sequence[str] = ("tcp/0.0.0.0:7447",),
@@ -204,11 +210,13 @@ def to_json5(cfg: dict[str, Any], comment: str = "") -> str:
 
 
 def write_tls(folder: str | Path, *, names: Sequence[str] = ("localhost", "router"),
-              ips: Sequence[str] = ("127.0.0.1",), days: int = 365, overwrite: bool = False) -> list[Path]:
+              ips: Sequence[str] = ("127.0.0.1",), days: int = 365, overwrite: bool = False,
+              ca: str | Path | None = None) -> list[Path]:
     """A private certificate authority and a router certificate signed by it, for zenoh's TLS links:
     ``ca.pem`` (what clients trust), ``router.pem`` and ``router-key.pem`` (what the router presents), valid
-    for the DNS ``names`` and ``ips`` and ``days`` days; mode 0600 for the keys. Needs the ``cryptography``
-    package (or make the same files with openssl: docs/deploy.md)."""
+    for the DNS ``names`` (the first is its common name) and ``ips`` and ``days`` days; mode 0600 for the
+    keys. ``ca``: a folder written before, whose CA signs this certificate too (the routers of several
+    machines). Needs the ``cryptography`` package (or make the same files with openssl)."""
     import datetime
     import ipaddress
 
@@ -228,12 +236,21 @@ def write_tls(folder: str | Path, *, names: Sequence[str] = ("localhost", "route
         raise FileExistsError(f"{existing[0]} exists already (remove it, or pass --overwrite)")
     now = datetime.datetime.now(datetime.timezone.utc)
     start, end = now - datetime.timedelta(minutes=5), now + datetime.timedelta(days=days)
-    ca_key = ec.generate_private_key(ec.SECP256R1())
-    ca_name = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, "aamcm lab CA")])
-    ca = (x509.CertificateBuilder().subject_name(ca_name).issuer_name(ca_name).public_key(ca_key.public_key())
-          .serial_number(x509.random_serial_number()).not_valid_before(start).not_valid_after(end)
-          .add_extension(x509.BasicConstraints(ca=True, path_length=0), critical=True)
-          .sign(ca_key, hashes.SHA256()))
+    was_given = ca is not None
+    if ca is not None:
+        cd = Path(ca)
+        ca_cert = x509.load_pem_x509_certificate((cd / "ca.pem").read_bytes())
+        ca_key = serialization.load_pem_private_key((cd / "ca-key.pem").read_bytes(), password=None)
+        ca_name = ca_cert.subject
+    else:
+        ca_key = ec.generate_private_key(ec.SECP256R1())
+        ca_name = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, "aamcm lab CA")])
+        ca_cert = (x509.CertificateBuilder().subject_name(ca_name).issuer_name(ca_name)
+                   .public_key(ca_key.public_key()).serial_number(x509.random_serial_number())
+                   .not_valid_before(start).not_valid_after(end)
+                   .add_extension(x509.BasicConstraints(ca=True, path_length=0), critical=True)
+                   .sign(ca_key, hashes.SHA256()))
+    ca = ca_cert
     key = ec.generate_private_key(ec.SECP256R1())
     alt = [x509.DNSName(n) for n in names] + [x509.IPAddress(ipaddress.ip_address(i)) for i in ips]
     cert = (x509.CertificateBuilder()
@@ -243,13 +260,23 @@ def write_tls(folder: str | Path, *, names: Sequence[str] = ("localhost", "route
             .add_extension(x509.SubjectAlternativeName(alt), critical=False)
             .sign(ca_key, hashes.SHA256()))
     pem, pkcs8 = serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8
-    for f, data, private in ((files[0], ca.public_bytes(pem), False),
-                             (files[1], ca_key.private_bytes(pem, pkcs8, serialization.NoEncryption()), True),
-                             (files[2], cert.public_bytes(pem), False),
-                             (files[3], key.private_bytes(pem, pkcs8, serialization.NoEncryption()), True)):
+    out = [(files[0], ca.public_bytes(pem), False),
+           (files[1], ca_key.private_bytes(pem, pkcs8, serialization.NoEncryption()), True),
+           (files[2], cert.public_bytes(pem), False),
+           (files[3], key.private_bytes(pem, pkcs8, serialization.NoEncryption()), True)]
+    if was_given:  # the CA's key stays where it is
+        out.pop(1)
+    for f, data, private in out:
         f.write_bytes(data)
         f.chmod(0o600 if private else 0o644)
-    return files
+    return [f for f, _, _ in out]
+
+
+def tls_files(folder: str | Path) -> dict[str, str]:
+    """The router's TLS settings for the files :func:`write_tls` wrote in ``folder``."""
+    d = Path(folder).resolve()
+    return {"root_ca_certificate": str(d / "ca.pem"), "listen_certificate": str(d / "router.pem"),
+            "listen_private_key": str(d / "router-key.pem")}
 
 
 def new_password() -> str:
@@ -325,7 +352,12 @@ def _parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
                    help="another router to mesh with")
     r.add_argument("--users-file", default="/run/secrets/zenoh_users")
     r.add_argument("--mesh-user", action="append", default=[], metavar="USER",
-                   help="user name of a meshed router (role router)")
+                   help="user name of a meshed router that connects to this one (role router)")
+    r.add_argument("--mesh-cert", action="append", default=[], metavar="CN",
+                   help="TLS certificate common name of a meshed router this one connects to (role router)")
+    r.add_argument("--tls-dir", default=None, metavar="DIR",
+                   help="TLS: ca.pem, router.pem, router-key.pem of `python -m protocol.access tls DIR` (instead "
+                        "of --tls)")
     r.add_argument("--tls", action="store_true",
                    help="TLS: the CA, certificate and key of the docker secrets tls_ca, tls_router_cert and "
                         "tls_router_key (give --listen tls/HOST:PORT endpoints)")
@@ -340,6 +372,7 @@ def _parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     t.add_argument("--name", action="append", default=None, metavar="DNS", help="DNS name (default localhost, router)")
     t.add_argument("--ip", action="append", default=None, metavar="IP", help="IP address (default 127.0.0.1)")
     t.add_argument("--days", type=int, default=365)
+    t.add_argument("--ca", default=None, metavar="DIR", help="sign with the CA written before in DIR")
     t.add_argument("--overwrite", action="store_true")
     w = sub.add_parser("shipped", help="write the configs of docker/zenoh/ (router, router-tls, one per identity)")
     w.add_argument("dir")
@@ -365,7 +398,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     if a.what == "tls":
         files = write_tls(a.dir, names=a.name or ("localhost", "router"), ips=a.ip or ("127.0.0.1",), days=a.days,
-                          overwrite=a.overwrite)
+                          overwrite=a.overwrite, ca=a.ca)
         print(f"wrote {', '.join(str(f) for f in files)}")
         return 0
     if a.what == "router":
@@ -373,7 +406,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         lab = a.lab_sim or ["*"]
         idents = deployment(sims, [h.strip() for h in a.hosts.split(",") if h.strip()], lab_sims=lab)
         idents += [Identity(u, "router", tuple(lab)) for u in a.mesh_user]
-        tls = TLS_SECRETS if a.tls else None
+        idents += [Identity(f"router-{i}", "router", tuple(lab), cert_cn=cn) for i, cn in enumerate(a.mesh_cert)]
+        tls = TLS_SECRETS if a.tls else tls_files(a.tls_dir) if a.tls_dir else None
         cfg = router_config(idents, listen=a.listen or ["tcp/0.0.0.0:7447"], connect=a.connect,
                             users_file=a.users_file, tls=tls)
         text = to_json5(cfg, "aamcm: secured zenoh router config (python -m protocol.access router); docs/deploy.md")

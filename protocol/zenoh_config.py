@@ -49,6 +49,9 @@ LOOPBACK_ANY_PORT = "tcp/127.0.0.1:0"
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 """Endpoint used in examples and by ``aamcm demo``."""
 
+CONNECT_RETRY = {"period_init_ms": 250, "period_max_ms": 1000, "period_increase_factor": 2.0}
+"""Reconnection pacing of every aamcm session (unless its config file sets ``connect/retry``)."""
+
 ENV_USER = "AAMCM_ZENOH_USER"
 ENV_PASSWORD = "AAMCM_ZENOH_PASSWORD"
 ENV_PASSWORD_FILE = "AAMCM_ZENOH_PASSWORD_FILE"
@@ -131,6 +134,10 @@ def make_config(
     elif config_file is None:
         _insert(cfg, "connect/endpoints", [])
     _insert(cfg, "scouting/multicast/enabled", False)
+    if _get(cfg, "connect/retry") is None:
+        # reconnect to a server or router that went away within a second of its return (zenoh's default
+        # backs off to 4 s)
+        _insert(cfg, "connect/retry", CONNECT_RETRY)
     apply_credentials(cfg, os.environ, source=os.fspath(config_file) if config_file is not None else None)
     return cfg
 

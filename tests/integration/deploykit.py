@@ -64,6 +64,7 @@ class Deployment:
 
     def __init__(self, tmp: Path, *, secure: bool = True, tls: bool = False) -> None:
         self.tmp = tmp
+        tmp.mkdir(parents=True, exist_ok=True)
         self.secure = secure
         self.tls = tls
         self.port = launch.free_port()

@@ -11,7 +11,7 @@ import pytest
 from protocol import access
 from sim_server.cli import build_parser
 from sim_server.recording.verify import verify_recording
-from tests.integration.deploykit import ROOT, Deployment
+from tests.integration.deploykit import ROOT, SHIPPED, Deployment
 
 yaml = pytest.importorskip("yaml")
 
@@ -138,3 +138,54 @@ def test_the_compose_topology_flies_a_verified_episode_on_loopback(compose, tmp_
         assert res.identical and res.frames == 72 and not res.cuts, res.summary()
     finally:
         dep.close()
+
+
+def test_two_meshed_secured_routers_carry_a_session_between_them(tmp_path):
+    """Several machines, on loopback: router A (the sim's) and router B (the agent host's and the recorder's),
+    each with its own access rules, meshed over TLS: B logs in to A as the user router-b, and knows A by its
+    certificate's name. The episode flies across them and verifies."""
+    from protocol.access import Identity, deployment, router_config, tls_files, to_json5, write_tls
+
+    a = Deployment(tmp_path / "a")
+    b = Deployment(tmp_path / "b", secure=False)
+    write_tls(tmp_path / "tls-a", names=["a.lab", "localhost"])
+    write_tls(tmp_path / "tls-b", names=["b.lab", "localhost"], ca=tmp_path / "tls-a")
+    users = ["sim", "h1", "h2", "operator", "viewer", "recorder", "router-b"]
+    access.write_secrets(a.secrets, users, overwrite=True)
+    ea = f"tls/localhost:{a.port}"
+    lab = deployment(("m1",), ("h1",))
+    cfg_a = router_config([*lab, Identity("router-b", "router")], listen=[ea],
+                          users_file=str(a.secrets / "zenoh_users"), tls=tls_files(tmp_path / "tls-a"))
+    cfg_b = router_config([*lab, Identity("router-a", "router", cert_cn="a.lab")], listen=[b.endpoint],
+                          connect=[ea], users_file=str(a.secrets / "zenoh_users"),
+                          tls={"root_ca_certificate": str(tmp_path / "tls-b" / "ca.pem")})
+    (tmp_path / "a.json5").write_text(to_json5(cfg_a))
+    (tmp_path / "b.json5").write_text(to_json5(cfg_b))
+    try:
+        ra = a.start("router-a", ["router", "--zenoh-config", str(tmp_path / "a.json5")])
+        ra.wait_line("aamcm router: listening")
+        rb = b.start("router-b", ["router", "--zenoh-config", str(tmp_path / "b.json5")],
+                     env={"AAMCM_ZENOH_USER": "router-b",
+                          "AAMCM_ZENOH_PASSWORD_FILE": str(a.secrets / "router-b_password")})
+        rb.wait_line(f"meshed with {ea}")
+        # the sim on machine A (over TLS), the agent host and the recorder on machine B, each with its identity
+        ca = {"AAMCM_ZENOH_TLS_ROOT_CA": str(tmp_path / "tls-a" / "ca.pem")}
+        sim = a.start("sim", ["sim", "--sim-id", "m1", "--zenoh-config", str(SHIPPED / "sim.json5"), "--connect", ea,
+                              "--window-h", "0.1", "--fleet", "10", "--wait-hosts", "1", "--exit-at-end"], "sim", ca)
+        out = tmp_path / "mesh.mcap"
+        on_b = ["--zenoh-config", "--connect", b.endpoint]
+        rec = b.start("rec", ["record", "--sim-id", "m1", "--out", str(out), "--until-end", on_b[0],
+                              str(SHIPPED / "recorder.json5"), *on_b[1:]],
+                      env={"AAMCM_ZENOH_PASSWORD_FILE": str(a.secrets / "recorder_password")})
+        rec.wait_line("aamcm record: recording")
+        host = b.start("h1", ["agent", "--sim-id", "m1", "--host-id", "h1", "--kind", "heuristic", on_b[0],
+                              str(SHIPPED / "h1.json5"), *on_b[1:]],
+                       env={"AAMCM_ZENOH_PASSWORD_FILE": str(a.secrets / "h1_password")})
+        assert sim.wait(90) == 0, sim.output()
+        assert host.wait(30) == 0 and "claimed * (10 aircraft)" in host.output(), host.output()
+        assert rec.wait(30) == 0, rec.output()
+        res = verify_recording(out)
+        assert res.identical and res.frames == 72, res.summary()
+    finally:
+        b.close()
+        a.close()
