@@ -25,6 +25,7 @@ SUBCOMMANDS = {
     "verify": "sim_server.cli.verify",
     "export": "sim_server.cli.export",
     "report": "sim_server.cli.report",
+    "view": "sim_server.cli.view",
     "eval": "agent_client.cli.eval",
     "train": "agent_client.cli.train",
 }
@@ -69,6 +70,7 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     parser, mods = build_parser()
     args = parser.parse_args(argv)
+    args.argv = list(sys.argv[1:] if argv is None else argv)  # the command line as given (recorded by train)
     if args.verbose:
         logging.getLogger().setLevel(logging.DEBUG if args.verbose > 1 else logging.INFO)
     if not args.command:
