@@ -78,7 +78,7 @@ def main() -> None:
     ap.add_argument("--direct", action="store_true", help="no router: host and recorder connect to the sim")
     a = ap.parse_args()
     runs = []
-    for i in range(a.runs):
+    for _ in range(a.runs):
         with tempfile.TemporaryDirectory() as d:
             runs.append(one_run(Path(d), a.direct))
     out: dict[str, object] = {"benchmark": "reconnect", "topology": "direct" if a.direct else "router",

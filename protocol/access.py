@@ -234,7 +234,7 @@ def write_tls(folder: str | Path, *, names: Sequence[str] = ("localhost", "route
     existing = [str(f) for f in files if f.exists()]
     if existing and not overwrite:
         raise FileExistsError(f"{existing[0]} exists already (remove it, or pass --overwrite)")
-    now = datetime.datetime.now(datetime.timezone.utc)
+    now = datetime.datetime.now(datetime.UTC)
     start, end = now - datetime.timedelta(minutes=5), now + datetime.timedelta(days=days)
     was_given = ca is not None
     if ca is not None:
@@ -367,7 +367,7 @@ def _parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     c.add_argument("--connect", action="append", default=None, metavar="ENDPOINT")
     c.add_argument("--tls-ca", default=None, metavar="FILE")
     c.add_argument("--out", default="-")
-    t = sub.add_parser("tls", help="write a private CA and a router certificate: DIR/ca.pem, router.pem, router-key.pem")
+    t = sub.add_parser("tls", help="write a private CA and a router certificate: ca.pem, router.pem, router-key.pem")
     t.add_argument("dir")
     t.add_argument("--name", action="append", default=None, metavar="DNS", help="DNS name (default localhost, router)")
     t.add_argument("--ip", action="append", default=None, metavar="IP", help="IP address (default 127.0.0.1)")

@@ -146,7 +146,6 @@ def record(
     gone_at: float | None = None  # the server's token went away then, and no end event has come yet
     segments = 1
     info_asked: threading.Thread | None = None
-    watch: threading.Thread | None = None
     max_lag = 0.0
     last_lag_say = 0.0
     health_t = 0.0
@@ -165,7 +164,7 @@ def record(
         with _Signals(stop), open_session(make, connect_timeout) as session:
             decl = [session.declare_subscriber(keys.everything(), on_sample),
                     session.liveliness().declare_subscriber(keys.everything(), on_token, history=True)]
-            watch = _watch_server(session, keys, heard, inbox, stop)
+            _watch_server(session, keys, heard, inbox, stop)  # ends with `stop`
             try:
                 say(f"aamcm record: recording {keys.everything()} to {rec.path}")
                 while not stop.is_set():

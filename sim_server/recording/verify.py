@@ -365,7 +365,8 @@ class Verifier:
             for m in rec.messages:
                 self._message(m)
             if self.seg is not None and not self.seg.ended and not self.seg.cut:
-                self.seg.cut = "the file is truncated" if not rec.complete else "the recording stops before the episode ends"
+                self.seg.cut = ("the file is truncated" if not rec.complete
+                                else "the recording stops before the episode ends")
             self._close_segment()
         except _Stop as s:
             res.identical = False

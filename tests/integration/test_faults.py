@@ -78,7 +78,8 @@ def test_every_bad_message_rejected_and_counted(harness):
         def batch(*acts, host="raw", st=step) -> bytes:
             return encode(ActionBatch(host=host, step=st, actions=list(acts)), sid)
 
-        good = {"v": SCHEMA_VERSION, "sim": sid, "kind": "actions", "host": "raw", "step": step, "actions": [{"acid": a0}]}
+        good = {"v": SCHEMA_VERSION, "sim": sid, "kind": "actions", "host": "raw", "step": step,
+                "actions": [{"acid": a0}]}
         sends = [
             (pa, b"\x00\xffnot msgpack at all", "garbage"),
             (pa, _raw({**good, "v": 99}), "schema_version"),
