@@ -314,7 +314,7 @@ class AgentHost:
         except ProtocolError as e:
             self._reject(e, key)
             return
-        if not rep.key.startswith(f"{self._base}/host/{self.host}/"):
+        if not rep.key.startswith(f"{self._base}/host/{self.host}/") or self._session is None:
             return
         with self._lock:
             if rep.count <= self.server_rejected.get(rep.reason, 0):

@@ -88,7 +88,7 @@ def test_late_actions_are_reported_to_their_host_with_the_real_deadline(harness)
     assert host.wait(30) == 0, host.output()
     out = host.output()
     assert "the server rejected 1 of this host's messages as stale_step so far" in out
-    summary = out.strip().splitlines()[-1]
+    summary = [ln for ln in out.splitlines() if ln.startswith("host h1: answered")][-1]
     assert summary.startswith("host h1: answered") and "the server rejected " in summary, summary
     n = int(summary.split("the server rejected ")[1].split()[0])  # the server's exact count, from its last word
     by = dict(x.rsplit(" ", 1) for x in summary.split("(", 1)[1].split(")", 1)[0].split(", "))

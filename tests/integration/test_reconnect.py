@@ -10,7 +10,8 @@ import time
 import pytest
 
 from protocol import decode, keys
-from sim_server.recording import RecordingError
+from sim_server.recording import RecordingError, read_recording
+from sim_server.recording.live import is_end_event
 from sim_server.recording.verify import verify_recording
 from tests.integration.deploykit import Deployment, wait_for
 
@@ -116,4 +117,7 @@ def test_recorders_killed_at_random_moments_never_differ(dep, tmp_path):
         except RecordingError:
             continue
         assert res.identical, f"cut at {at} of {len(data)} bytes: {res.mismatch.line()}"
-        assert res.cuts and "the file is truncated" in res.cuts[-1]
+        if res.cuts:
+            assert "the file is truncated" in res.cuts[-1]
+        else:  # cut after the episode's last chunk (in the summary or footer): the episode is whole
+            assert any(is_end_event(m.payload) for m in read_recording(cut).of_kind("events"))
