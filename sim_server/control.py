@@ -22,7 +22,9 @@ class ControlError(RuntimeError):
 
 
 REFUSED_TRIES = 3
-"""zenoh open attempts against an endpoint that accepts TCP connections before the session counts as refused."""
+REFUSED_AFTER_S = 2.0
+"""zenoh open attempts (and seconds) against an endpoint that accepts TCP connections before the session counts
+as refused (a router that is still starting, or a slow TLS handshake on a loaded machine, gets that long)."""
 
 
 def open_session(make: Callable[[], zenoh.Config], timeout: float = 30.0) -> zenoh.Session:
@@ -42,7 +44,7 @@ def open_session(make: Callable[[], zenoh.Config], timeout: float = 30.0) -> zen
                 raise ConnectFailure(f"zenoh: {str(e).split(' at /', 1)[0].strip()}") from None
             if any(reachable(ep, 0.5)[0] for ep in config_endpoints(cfg)):
                 refused += 1  # something listens there, and zenoh still failed: credentials, TLS
-                if refused >= REFUSED_TRIES:
+                if refused >= REFUSED_TRIES and time.monotonic() - t0 >= REFUSED_AFTER_S:
                     raise ConnectFailure(explain_open_failure(cfg, e)) from None
             if time.monotonic() >= deadline:
                 raise ConnectFailure(explain_open_failure(cfg, e, waited=time.monotonic() - t0)) from None

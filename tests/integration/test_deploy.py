@@ -152,7 +152,7 @@ def test_two_meshed_secured_routers_carry_a_session_between_them(tmp_path):
     write_tls(tmp_path / "tls-b", names=["b.lab", "localhost"], ca=tmp_path / "tls-a")
     users = ["sim", "h1", "h2", "operator", "viewer", "recorder", "router-b"]
     access.write_secrets(a.secrets, users, overwrite=True)
-    ea = f"tls/localhost:{a.port}"
+    ea = f"tls/127.0.0.1:{a.port}"  # the certificates name 127.0.0.1 too
     lab = deployment(("m1",), ("h1",))
     cfg_a = router_config([*lab, Identity("router-b", "router")], listen=[ea],
                           users_file=str(a.secrets / "zenoh_users"), tls=tls_files(tmp_path / "tls-a"))
