@@ -1,4 +1,6 @@
-"""SACD-A: soft actor-critic for discrete actions (Christodoulou 2019) with the attention encoder (SPEC §5).
+"""SACD-A: soft actor-critic for discrete actions (Christodoulou 2019) with the attention encoder.
+
+The networks: docs/training.md#the-networks.
 
 Reads top to bottom: the hyper-parameters (:class:`Args`), the networks (an actor and twin soft-Q critics,
 each with its own :class:`~agent_client.drl.attention.AttentionEncoder`), the replay buffer, and the learner
@@ -68,7 +70,8 @@ class Args:
     tau: float = 0.005
     """Polyak coefficient of the target critics, applied every update (Haarnoja et al. 2018)"""
     target_entropy_scale: float = 0.98
-    """target entropy = scale · log |A| (Christodoulou 2019, SPEC §5)"""
+    """target entropy = scale · log |A|
+    (Christodoulou 2019; docs/training.md#hyper-parameters-and-where-they-come-from)"""
     autotune: bool = True
     """tune the entropy temperature α automatically"""
     alpha_init: float = 0.01
@@ -184,11 +187,12 @@ class SACD:
 
     def reset_optimizers(self) -> None:
         a = self.args
-        # fused: one kernel per optimiser step instead of a dozen per parameter (the same Adam)
+        # foreach: a few kernels per optimiser step instead of a dozen per parameter (the same Adam; not
+        # fused=True: that does not move the weights' version counters, which attention._folded relies on)
         self.q_optimizer = torch.optim.Adam(list(self.qf1.parameters()) + list(self.qf2.parameters()), lr=a.q_lr,
-                                            eps=a.adam_eps, fused=True)
-        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=a.policy_lr, eps=a.adam_eps, fused=True)
-        self.alpha_optimizer = torch.optim.Adam([self.log_alpha], lr=a.alpha_lr, eps=a.adam_eps, fused=True)
+                                            eps=a.adam_eps, foreach=True)
+        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=a.policy_lr, eps=a.adam_eps, foreach=True)
+        self.alpha_optimizer = torch.optim.Adam([self.log_alpha], lr=a.alpha_lr, eps=a.adam_eps, foreach=True)
 
     def _sync_targets(self) -> None:
         self.qf1_target.load_state_dict(self.qf1.state_dict())
