@@ -20,6 +20,7 @@ SUBCOMMANDS = {
     "agent": "agent_client.cli.agent",
     "ctl": "sim_server.cli.ctl",
     "record": "sim_server.cli.record",
+    "router": "sim_server.cli.router",
     "replay": "sim_server.cli.replay",
     "verify": "sim_server.cli.verify",
     "export": "sim_server.cli.export",
@@ -49,14 +50,21 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
-def main(argv: list[str] | None = None) -> int:
-    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+def build_parser() -> tuple[argparse.ArgumentParser, dict[str, object]]:
+    """The ``aamcm`` argument parser with every subcommand, and the subcommand modules by name (what a test
+    uses to check that a command line, e.g. one of docker/compose.yaml, parses)."""
     parser = _Parser(prog="aamcm", description="Contingency-management testbed for AAM traffic.")
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more logging (-v info, -vv debug)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     mods = _available()
     for mod in mods.values():
         mod.add_parser(sub)
+    return parser, mods
+
+
+def main(argv: list[str] | None = None) -> int:
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    parser, mods = build_parser()
     args = parser.parse_args(argv)
     args.argv = list(sys.argv[1:] if argv is None else argv)  # the command line as given (recorded by train)
     if args.verbose:

@@ -159,7 +159,7 @@ class LiveSource:
         try:
             import zenoh
 
-            host = str(sample.key_expr).rsplit("/", 1)[-1]
+            host = self.keys.parse(str(sample.key_expr)).ident  # <p>/<sim>/host/<host>/alive
             with self._lock:
                 if sample.kind == zenoh.SampleKind.PUT:
                     self._alive.add(host)
