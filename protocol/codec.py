@@ -466,7 +466,7 @@ def _converter(tp: Any):
     return _same  # str, Literal
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _plan(cls: type) -> tuple[tuple[str, str, Any, bool], ...]:
     """(wire name, attribute, converter, omitted when None) of each field of ``cls``, in wire order."""
     infos = {f.name: f for f in msgspec.structs.fields(cls) if f.name not in ("v", "sim")}

@@ -272,9 +272,9 @@ class _Segment:
     def __init__(self, index: int, data: dict[str, Any], message: RecordedMessage | None, scenarios: dict,
                  warnings: list[str], tolerance: float = 0.0) -> None:
         from sim_server import __version__
-        from sim_server.core.kernel import NUMERICS
         from sim_server.core.config import SimConfig
         from sim_server.core.errors import ConfigError
+        from sim_server.core.kernel import NUMERICS
         from sim_server.core.scenario import load_scenario
         from sim_server.core.simulation import EpisodeSpec, Simulation
 
