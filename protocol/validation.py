@@ -24,10 +24,17 @@ from typing import Any
 
 from . import messages as _m
 from .keys import HOST_VERBS, VERBS, is_id
-from .reasons import (  # noqa: E402  (re-exported: the public home of these names)
+from .reasons import (  # noqa: F401  (re-exported: validation is the public home of these names)
+    MAX_AIRCRAFT,
+    MAX_DEPTH,
+    MAX_ITEMS,
+    MAX_PAYLOAD,
+    MAX_STR,
     MAX_WAYPOINTS,
+    REASON_HELP,
     REASONS,
     ProtocolError,
+    _rebuild,
 )
 
 # ---- semantic checks (the receiver's state) ----
