@@ -10,6 +10,7 @@ import pytest
 
 from protocol import Action, ActionBatch, ProtocolError, Reroute, decode, encode
 from protocol.conformance import sample_frame, sample_messages, sample_outcome, sample_state
+from protocol.messages import SCHEMA_VERSION
 
 SIM = "s1"
 DEL = object()
@@ -90,11 +91,11 @@ def test_the_envelope_decides_first():
     """A future schema's message is ``schema_version`` even when its body would not decode either; an unknown
     kind is ``wrong_kind`` before its body is looked at."""
     m = msgpack.unpackb(encode(sample_state(), SIM), raw=False)
-    m.update(v=2, lat="north", step=-1)
+    m.update(v=SCHEMA_VERSION + 1, lat="north", step=-1)
     with pytest.raises(ProtocolError) as e:
         decode(msgpack.packb(m, use_bin_type=True))
     assert e.value.reason == "schema_version"
-    m.update(v=1, kind="telemetry")
+    m.update(v=SCHEMA_VERSION, kind="telemetry")
     with pytest.raises(ProtocolError) as e:
         decode(msgpack.packb(m, use_bin_type=True))
     assert e.value.reason == "wrong_kind"
