@@ -15,8 +15,11 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
+
 STATES = ("destination", "alternate_vertiport", "departure_vertiport", "loss_of_control", "no_fly",
           "out_of_energy", "window_end")
+REACHED = ("destination", "alternate_vertiport", "departure_vertiport")
 PAPER = {"nominal": "46.2", "heuristic": "76.1 ± 6.07", "sacd-a": "95.2 ± 1.08", "d2mav-a": "91.6 ± 1.29"}
 
 
@@ -29,8 +32,32 @@ def diff(iv: dict) -> str:
     return f"{100 * iv['mean']:+.1f} [{100 * iv['lo']:+.1f}, {100 * iv['hi']:+.1f}]"
 
 
+def _day_columns(counts: list[list[int]], states: list[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-day terminal counts -> per-flight (day, reached, loss of control) columns. The paired bootstrap
+    depends on per-day sums only, so this gives exactly what eval computes from its per-flight columns."""
+    c = np.asarray(counts, dtype=np.int64)
+    days = np.repeat(np.repeat(np.arange(len(c)), c.shape[1]), c.ravel())
+    state = np.tile(np.arange(c.shape[1]), len(c)).repeat(c.ravel())
+    reached = np.isin(state, [states.index(x) for x in REACHED])
+    return days, reached, state == states.index("loss_of_control")
+
+
+def paired(doc_a: dict, a: str, doc_b: dict, b: str) -> tuple[dict, dict]:
+    """Paired differences a − b (reached, loss of control) of two agents flown on the same days, possibly in
+    two runs of the same block, from their per-day terminal counts (same bootstrap as ``aamcm eval``)."""
+    from agent_client.evaluation.summary import bootstrap_difference
+    from sim_server.core.terminal import TERMINAL_STATES
+
+    states = list(TERMINAL_STATES)
+    da, ra, la = _day_columns(doc_a["per_day_terminal_counts"][a], states)
+    db, rb, lb = _day_columns(doc_b["per_day_terminal_counts"][b], states)
+    n = int(doc_a.get("n_boot", 1000))
+    return bootstrap_difference(ra, da, rb, db, n_boot=n), bootstrap_difference(la, da, lb, db, n_boot=n)
+
+
 def load_block(dirs: list[Path]) -> tuple[dict, dict, dict, dict]:
-    """(header, agents, paired reached diffs, paired LOC diffs) of one block joined from several runs."""
+    """(header, agents, paired reached diffs, paired LOC diffs) of one block joined from several runs; an
+    agent of a run without the baseline is compared with the baseline of the run that has it."""
     docs = [json.loads((d / "results.json").read_text()) for d in dirs]
     key = {(d["task"], tuple(d["energy_kwh"]), d["days"], d["seed"]) for d in docs}
     if len(key) != 1:
@@ -45,6 +72,16 @@ def load_block(dirs: list[Path]) -> tuple[dict, dict, dict, dict]:
             agents.setdefault(name, block)
         reached.update(d.get("comparisons", {}))
         loc.update(d.get("comparisons_loss_of_control", {}))
+    base = docs[0].get("baseline", "heuristic")
+    home = next((d for d in docs if base in d["agents"]), None)
+    if home is not None:
+        for d in docs:
+            if base in d["agents"]:
+                continue
+            for name in d["agents"]:
+                key = f"{name} − {base}"
+                if key not in reached:
+                    reached[key], loc[key] = paired(d, name, home, base)
     return docs[0], agents, reached, loc
 
 
