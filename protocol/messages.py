@@ -40,7 +40,7 @@ from sim_server.core.terminal import TERMINAL_STATES
 from .keys import ID_PATTERN
 from .reasons import MAX_AIRCRAFT, MAX_DEPTH, MAX_STR, MAX_WAYPOINTS, REASONS, ProtocolError
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 """Version of the wire schema; every encoded message carries it as ``v``."""
 
 N_ACTIONS = len(ACTION_NAMES)
@@ -633,7 +633,7 @@ class Reroute(msgspec.Struct):
 
 
 class Action(Message, tag="action"):
-    """One aircraft's action for one step, published on ``<p>/<sim>/ac/<acid>/action``
+    """One aircraft's action for one step, published on ``<p>/<sim>/host/<host>/ac/<acid>/action``
     (or inside an :class:`ActionBatch`)."""
 
     KIND: ClassVar[str] = "action"
@@ -649,7 +649,8 @@ class Action(Message, tag="action"):
     reroute: Reroute | None = None
     """Optional reroute order; applied before ``action`` when both are given."""
     host: Id = msgspec.field(default_factory=_absent_str)
-    """Id of the agent host that sends it (ownership is checked against the claim)."""
+    """Id of the agent host that sends it: must be the host of the key it travels on (ownership is checked
+    against that host's claim)."""
     t: float | None = None
     """Sim time [s] of the state it answers (informational), or None."""
 
@@ -673,7 +674,7 @@ class BatchItem(msgspec.Struct):
 
 
 class ActionBatch(Message, tag="actions"):
-    """All actions of one agent host for one step, published on ``<p>/<sim>/actions/<host>``.
+    """All actions of one agent host for one step, published on ``<p>/<sim>/host/<host>/actions``.
 
     Every action in ``actions`` shares the batch's ``step`` and ``host``: the codec writes them once and
     fills them in on decode (encoding an inner action with another step or host is an error). On the wire
@@ -685,7 +686,7 @@ class ActionBatch(Message, tag="actions"):
     """The order of the keys on the wire (schema 1's)."""
 
     host: Id
-    """Id of the sending agent host."""
+    """Id of the sending agent host: must be the host of the key it travels on."""
     step: Count
     """Step k the actions answer."""
     actions: Annotated[list[BatchItem], Meta(max_length=MAX_AIRCRAFT)] = msgspec.field(default_factory=_Absent)
@@ -708,7 +709,8 @@ class ActionBatch(Message, tag="actions"):
 
 
 class Event(Message, tag="event"):
-    """Something that happened in the sim, published on ``<p>/<sim>/events``."""
+    """Something that happened in the sim, published on ``<p>/<sim>/events`` (by the server) or on
+    ``<p>/<sim>/host/<host>/events`` (by an agent host: ``agent_switch``)."""
 
     KIND: ClassVar[str] = "event"
 

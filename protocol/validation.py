@@ -23,9 +23,8 @@ from collections.abc import Callable, Container, Iterable, Mapping
 from typing import Any
 
 from . import messages as _m
-from .keys import VERBS, is_id
-
-from .reasons import (  # noqa: E402  (re-exported: the public home of these names)
+from .keys import HOST_VERBS, VERBS, is_id
+from .reasons import (  # noqa: F401  (re-exported: validation is the public home of these names)
     MAX_AIRCRAFT,
     MAX_DEPTH,
     MAX_ITEMS,
@@ -241,7 +240,7 @@ def check_request(req: _m.ControlRequest, verb: str | None = None) -> None:
             raise ProtocolError("out_of_range", "reset: energy must satisfy 0 <= lo <= hi", field="energy")
 
 
-assert set(VERB_ARGS) == set(VERBS) | {"swap"}
+assert set(VERB_ARGS) == set(VERBS) | set(HOST_VERBS)
 
 
 # ---- counting ----

@@ -266,6 +266,8 @@ class Simulation:
     # ------------------------------------------------------------------ spawning
     def _spawn_due(self) -> np.ndarray:
         st = self.state
+        if len(self.flights.departure_s) == 0:  # nobody departs within the window: nothing ever spawns
+            return np.zeros(0, dtype=np.int64)
         n = K.spawn_due(st.f, st.i, st.b, self.flights.departure_s, self.done, self.t,
                         float(self.config.traffic.turnaround_s), self._ev_slot)
         s = self._ev_slot[:n].copy()
