@@ -172,7 +172,7 @@ class AgentHost:
             return
         new = [a for a, f, k in zip(ids, flights, known, strict=True) if k != f]
         self.agent.on_spawn(new)
-        self._seen.update(zip(ids, flights))
+        self._seen.update(zip(ids, flights, strict=True))
 
     def _mine(self, acid: str, owner: str | None, have_owner: bool) -> bool:
         if have_owner:

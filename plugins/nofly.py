@@ -32,8 +32,8 @@ def update(sim) -> None:
     st = sim.state
     hz = sim.hazards
     buf = np.empty(st.n, dtype=np.int64)
-    n = K.hazard_check(st.f, st.i, st.c, st.b, hz.xy, hz.sigma, hz.on, hz.kind, NOFLY, float(sim.config.hazards.radius_m),
-                       _NO_DRAWS, float(sim.config.hazards.nofly_beta), buf)
+    n = K.hazard_check(st.f, st.i, st.c, st.b, hz.xy, hz.sigma, hz.on, hz.kind, NOFLY,
+                       float(sim.config.hazards.radius_m), _NO_DRAWS, float(sim.config.hazards.nofly_beta), buf)
     hit = buf[:n]
     polys = _polys(sim)
     if polys:

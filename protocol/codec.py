@@ -98,7 +98,7 @@ def _decoder(expect: Any) -> msgspec.msgpack.Decoder:
     classes = tuple(MESSAGE_TYPES.values()) if expect is None else (expect if isinstance(expect, tuple) else (expect,))
     if len(classes) == 1:
         classes = (*classes, _NoKind)
-    return msgspec.msgpack.Decoder(typing.Union[classes], dec_hook=_array)
+    return msgspec.msgpack.Decoder(typing.Union[classes], dec_hook=_array)  # noqa: UP007 (a tuple of classes)
 
 
 class _Envelope(msgspec.Struct):

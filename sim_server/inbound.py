@@ -12,7 +12,6 @@ callbacks only queue the samples) and use the server's state directly.
 from __future__ import annotations
 
 import logging
-
 from operator import attrgetter
 
 from protocol import N_ACTIONS, Action, ActionBatch, Event, ProtocolError, check_action, decode, encode, is_id
@@ -44,7 +43,7 @@ class InboundMessages:
             if acids == self.rows_of(host) and not any(map(_reroute, acts)) and pending.keys().isdisjoint(acids):
                 # the common case, in bulk: a plain action (the codec checked its range) for every aircraft the
                 # host owns this step, in the frame's order; the same as taking them one by one below
-                pending.update(zip(acids, acts))
+                pending.update(zip(acids, acts, strict=True))
                 new = self._expect.intersection(acids).difference(self._answered)
                 self._answered |= new
                 self._missing -= len(new)

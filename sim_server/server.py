@@ -539,7 +539,7 @@ class SimServer(InboundMessages, ControlVerbs):
         rows = self._slot_owners()[slots]  # owner (host index) of each row, -1 none
         frame.owners = self._host_names[rows].tolist()
         frame.episode = self.episode
-        self._owner_k = dict(zip(acids, self._host_values[rows].tolist()))
+        self._owner_k = dict(zip(acids, self._host_values[rows].tolist(), strict=True))
         self._owner_rows = rows
         self._rows_of_host: dict[str, list[str]] = {}
         self._slots_k = slots

@@ -8,9 +8,10 @@ step is a handful of calls instead of a few hundred numpy operations; the numpy 
 
 Numerics: each kernel performs the same floating-point operations in the same order as the numpy
 expressions it replaced (no fast-math, no fused multiply-add), so arithmetic, square roots and comparisons
-give the same bits. Transcendental functions (exp, sin, cos, atan2, expm1, log1p) come from the C library
-here, where numpy used its own SIMD versions: those results may differ in the last bit, which is why the
-core's numerics version (:data:`NUMERICS`) was raised with this module (docs/performance.md).
+give the same bits. Transcendental functions (exp, sin, cos, expm1, log1p) come from the C library here,
+where numpy used its own SIMD versions, and bearings from :func:`atan2_bearing`: those results may differ in
+the last bit, which is why the core's numerics version (:data:`NUMERICS`) was raised with this module
+(docs/design.md#the-compiled-kernel).
 
 Compiled once: ``cache=True`` writes the machine code next to this file (``__pycache__/*.nbi|*.nbc``), or,
 when that folder is read-only, to numba's per-user cache (``~/.cache/numba``); ``NUMBA_CACHE_DIR`` picks
