@@ -70,9 +70,11 @@ def load_block(dirs: list[Path]) -> tuple[dict, dict, dict, dict]:
             if name in agents and agents[name]["terminal"] != block["terminal"]:
                 raise SystemExit(f"{name} differs between runs of the same block: not the same benchmark")
             agents.setdefault(name, block)
-        reached.update(d.get("comparisons", {}))
-        loc.update(d.get("comparisons_loss_of_control", {}))
-    base = docs[0].get("baseline", "heuristic")
+    base = next((d["baseline"] for d in docs if d.get("baseline") in d["agents"] and d["baseline"] == "heuristic"),
+                docs[0].get("baseline", "heuristic"))
+    for d in docs:  # only the differences against the block's one baseline
+        reached.update({k: v for k, v in d.get("comparisons", {}).items() if k.endswith(f" − {base}")})
+        loc.update({k: v for k, v in d.get("comparisons_loss_of_control", {}).items() if k.endswith(f" − {base}")})
     home = next((d for d in docs if base in d["agents"]), None)
     if home is not None:
         for d in docs:
