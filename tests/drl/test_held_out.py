@@ -104,3 +104,18 @@ def test_eval_accepts_held_out_and_refuses_overlapping_checkpoint(run, tmp_path)
     torch.save(ck, tmp_path / "legacy.pt")
     legacy = _aamcm(*base, "--agents", f"d2mav-a:{tmp_path / 'legacy.pt'}", "--out", str(tmp_path / "legacy"))
     assert legacy.returncode == 2 and "trained on days 0..2 of seed 0" in legacy.stderr
+
+
+@pytest.mark.parametrize("kind", ["sacd-a", "d2mav-a"])
+def test_shipped_policies_load_and_were_trained_on_held_out_days(kind) -> None:
+    from agent_client.agents import AgentContext, make_agent
+    from agent_client.drl.agents import shipped_policy
+    from sim_server.core.scenario import load_scenario
+
+    path = shipped_policy(kind)
+    assert path.is_file() and path.stat().st_size < 5 * 2**20
+    agent = make_agent(kind, AgentContext(scenario=load_scenario("nyc"), task="T5"))
+    assert agent.info["task"] == "T5"
+    assert agent.trained_on and not any(r.overlaps(evaluation_days(100, 0)) for r in agent.trained_on)
+    prov = load_checkpoint_file(path)["provenance"]
+    assert prov["command"].startswith(f"aamcm train --algo {kind}") and prov["commit"] and prov["wall_s"] > 0
