@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import pytest
 
 from protocol import Frame, decode
@@ -33,12 +35,14 @@ def test_plays_to_the_last_frame(rec) -> None:
     assert first["scene"]["hazards"] and first["frame"]["step"] == 0
     assert p.command({"play": True})["ok"]
     seen = []
-    for _ in range(100):
+    deadline = time.monotonic() + 30.0  # the player is paced by the wall clock: tick until it reaches the end
+    while time.monotonic() < deadline:
         u = p.tick() or {}
         if "frame" in u:
             seen.append(u["frame"]["step"])
         if p.player_state()["at_end"]:
             break
+        time.sleep(0.005)
     st = p.player_state()
     assert st["at_end"] and not st["playing"] and st["index"] == p.count - 1
     frames = [m for m in rec.messages if m.kind == "frame"]
