@@ -25,21 +25,12 @@ import math
 from pathlib import Path
 from typing import Any
 
-from sim_server.core.terminal import TERMINAL_STATES
+from sim_server.core.terminal import TERMINAL_COLOURS, TERMINAL_STATES
 
 from .flights import Episode, episodes, hazards_of, scenario_of
 from .reader import Recording
 
-STATE_COLOURS = {
-    "destination": "#2ca02c",
-    "alternate_vertiport": "#98df8a",
-    "departure_vertiport": "#bcbd22",
-    "loss_of_control": "#d62728",
-    "no_fly": "#9467bd",
-    "out_of_energy": "#ff7f0e",
-    "window_end": "#7f7f7f",
-    "airborne": "#1f77b4",
-}
+STATE_COLOURS = {**TERMINAL_COLOURS, "airborne": "#1f77b4"}
 
 
 def flight_groups(eps: list[Episode], by: str = "kind") -> tuple[dict[str, list[dict]], int]:

@@ -28,6 +28,7 @@ from sim_server.core.config import SimConfig
 from sim_server.core.hazards import KIND_NAMES, LOSS_OF_CONTROL
 from sim_server.core.scenario import Scenario, load_scenario
 from sim_server.core.simulation import EpisodeSpec, Simulation
+from sim_server.core.terminal import TERMINAL_COLOURS
 
 M_PER_DEG = 111_320.0
 """Metres per degree of latitude in the display plane (:func:`plane`)."""
@@ -39,15 +40,6 @@ HOST_COLOURS: tuple[str, ...] = ("#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd", "#8
 UNOWNED_COLOUR = "#555555"
 """Aircraft no host owns (the server's fallback flies them)."""
 
-TERMINAL_COLOURS: dict[str, str] = {
-    "destination": "#2ca02c",
-    "alternate_vertiport": "#98df8a",
-    "departure_vertiport": "#bcbd22",
-    "loss_of_control": "#d62728",
-    "no_fly": "#9467bd",
-    "out_of_energy": "#ff7f0e",
-    "window_end": "#7f7f7f",
-}
 """Colour of each terminal state (the same as the report's track map)."""
 
 HAZARD_COLOURS = {"loss_of_control": "#d62728", "nofly": "#9467bd"}
