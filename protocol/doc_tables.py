@@ -172,29 +172,43 @@ def reasons_table() -> str:
 TABLES = {"features": features_table, "messages": messages_table, "reasons": reasons_table}
 
 
-def render(text: str) -> str:
-    """``text`` with every marked region replaced by its current table."""
-    for name, fn in TABLES.items():
-        pat = re.compile(rf"(<!-- BEGIN {name} -->\n).*?(<!-- END {name} -->)", re.S)
+def fill_marked(text: str, tables: dict[str, Any], missing: Any = None) -> str:
+    """``text`` with the region between ``<!-- BEGIN KEY -->`` and ``<!-- END KEY -->`` of every ``tables`` key
+    replaced by that entry's table (a string, or a callable returning one). ``missing(key)`` words the error for
+    a region that is not there. Shared by every generated doc table (protocol.md, cli.md)."""
+    for key, table in tables.items():
+        pat = re.compile(rf"(<!-- BEGIN {re.escape(key)} -->\n).*?(<!-- END {re.escape(key)} -->)", re.S)
         if not pat.search(text):
-            raise ValueError(f"marker <!-- BEGIN {name} --> ... <!-- END {name} --> not found")
-        table = fn()
-        text = pat.sub(lambda m, table=table: m.group(1) + table + "\n" + m.group(2), text)
+            raise ValueError(missing(key) if missing
+                             else f"marker <!-- BEGIN {key} --> ... <!-- END {key} --> not found")
+        body = table() if callable(table) else table
+        text = pat.sub(lambda m, body=body: m.group(1) + body + "\n" + m.group(2), text)
     return text
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m protocol.doc_tables", description=__doc__.split("\n")[0])
+def doc_tables_main(argv: list[str] | None, prog: str, description: str, render_fn: Any,
+                    tables: dict[str, Any]) -> int:
+    """``--update FILE`` rewrites the marked regions of FILE with ``render_fn``; without it, print the regions."""
+    ap = argparse.ArgumentParser(prog=prog, description=description)
     ap.add_argument("--update", metavar="FILE", help="rewrite the marked regions of FILE in place")
     args = ap.parse_args(argv)
     if args.update:
         p = Path(args.update)
-        p.write_text(render(p.read_text()))
+        p.write_text(render_fn(p.read_text()))
         print(f"updated {p}")
         return 0
-    for name, fn in TABLES.items():
-        print(f"<!-- BEGIN {name} -->\n{fn()}\n<!-- END {name} -->\n")
+    for key, table in tables.items():
+        print(f"<!-- BEGIN {key} -->\n{table() if callable(table) else table}\n<!-- END {key} -->\n")
     return 0
+
+
+def render(text: str) -> str:
+    """``text`` with every marked region replaced by its current table."""
+    return fill_marked(text, TABLES)
+
+
+def main(argv: list[str] | None = None) -> int:
+    return doc_tables_main(argv, "python -m protocol.doc_tables", __doc__.split("\n")[0], render, TABLES)
 
 
 if __name__ == "__main__":

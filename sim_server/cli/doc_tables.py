@@ -11,10 +11,10 @@ document is regenerated. Flags whose help is ``argparse.SUPPRESS`` (test-only sw
 from __future__ import annotations
 
 import argparse
-import re
 import sys
-from pathlib import Path
+from typing import Any
 
+from protocol.doc_tables import doc_tables_main, fill_marked
 from sim_server.cli import _available, _Parser
 
 
@@ -79,35 +79,25 @@ def flag_table(parser: argparse.ArgumentParser) -> str:
     return "\n".join(rows)
 
 
-def _region(name: str) -> re.Pattern[str]:
-    return re.compile(rf"(<!-- BEGIN cli {re.escape(name)} -->\n).*?(<!-- END cli {re.escape(name)} -->)", re.S)
+def _tables() -> dict[str, Any]:
+    """The marked regions of docs/cli.md: ``cli <subcommand>`` -> its flag table (built when asked for)."""
+    return {f"cli {name}": (lambda parser=parser: flag_table(parser)) for name, parser in subcommand_parsers().items()}
+
+
+def _missing(key: str) -> str:
+    name = key.removeprefix("cli ")
+    return (f"docs/cli.md has no section for 'aamcm {name}': add one with the markers "
+            f"<!-- BEGIN cli {name} --> and <!-- END cli {name} -->, then run "
+            "python -m sim_server.cli.doc_tables --update docs/cli.md")
 
 
 def render(text: str) -> str:
     """``text`` with the region of every subcommand replaced by its current flag table."""
-    for name, parser in subcommand_parsers().items():
-        pat = _region(name)
-        if not pat.search(text):
-            raise ValueError(f"docs/cli.md has no section for 'aamcm {name}': add one with the markers "
-                             f"<!-- BEGIN cli {name} --> and <!-- END cli {name} -->, then run "
-                             "python -m sim_server.cli.doc_tables --update docs/cli.md")
-        table = flag_table(parser)
-        text = pat.sub(lambda m, table=table: m.group(1) + table + "\n" + m.group(2), text)
-    return text
+    return fill_marked(text, _tables(), _missing)
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m sim_server.cli.doc_tables", description=__doc__.split("\n")[0])
-    ap.add_argument("--update", metavar="FILE", help="rewrite the marked regions of FILE in place")
-    args = ap.parse_args(argv)
-    if args.update:
-        path = Path(args.update)
-        path.write_text(render(path.read_text()))
-        print(f"updated {path}")
-        return 0
-    for name, parser in subcommand_parsers().items():
-        print(f"<!-- BEGIN cli {name} -->\n{flag_table(parser)}\n<!-- END cli {name} -->\n")
-    return 0
+    return doc_tables_main(argv, "python -m sim_server.cli.doc_tables", __doc__.split("\n")[0], render, _tables())
 
 
 if __name__ == "__main__":
