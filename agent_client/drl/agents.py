@@ -4,7 +4,8 @@
 run folder (the ``best.pt`` of its last curriculum task that has one). ``--kind sacd-a`` with no path loads the
 policy shipped in the package, ``agent_client/drl/policies/<kind>.pt`` (:func:`shipped_policy`). It acts
 greedily (the most probable action) on the normalised observation, every aircraft of a batch in one forward
-pass. The training loop evaluates its current policy through the same class (:meth:`PolicyAgent.from_policy`),
+pass (on the CPU through :class:`~agent_client.drl.inference.GreedyPolicy`, the same logits bit for bit
+without the module machinery). The training loop evaluates its current policy through the same class (:meth:`PolicyAgent.from_policy`),
 so what is evaluated while training is what is deployed.
 
 An agent loaded from a checkpoint sets torch to one CPU thread (:data:`INFERENCE_THREADS`): its batches
@@ -28,6 +29,7 @@ from sim_server.core.errors import ConfigError
 from sim_server.core.features import normalise
 
 from ..agents.base import Agent, AgentContext, AgentOutput, ObservationBatch
+from .inference import GreedyPolicy
 
 log = logging.getLogger(__name__)
 
@@ -124,6 +126,11 @@ class PolicyAgent(Agent):
             if ckpt.get("task") and ckpt["task"] != context.task:
                 log.info("%s: checkpoint trained on %s, flying %s", self.kind, ckpt["task"], context.task)
         self.policy = policy
+        self._greedy: GreedyPolicy | None = None  # snapshot of the weights for fast acting (CPU), per episode
+
+    def reset(self) -> None:
+        """A new episode: the next :meth:`act` snapshots the policy's weights again (they may have been trained)."""
+        self._greedy = None
 
     @classmethod
     def from_policy(cls, context: AgentContext, policy: nn.Module, device: str | torch.device = "cpu") -> PolicyAgent:
@@ -131,7 +138,12 @@ class PolicyAgent(Agent):
         return cls(context, policy=policy, device=str(device))
 
     def act(self, batch: ObservationBatch) -> AgentOutput:
-        return AgentOutput(actions=greedy_actions(self.policy, normalise(batch.obs), self.device))
+        obs = normalise(batch.obs)
+        if self.device.type != "cpu":
+            return AgentOutput(actions=greedy_actions(self.policy, obs, self.device))
+        if self._greedy is None:
+            self._greedy = GreedyPolicy(self.policy)
+        return AgentOutput(actions=self._greedy.actions(obs))
 
 
 class SACDAgent(PolicyAgent):

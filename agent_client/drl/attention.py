@@ -172,6 +172,11 @@ class ChunkedTokenPool(torch.autograd.Function):
     scores_g = u · hidden + s, weights = softmax over every group's tokens (masked), it returns per group
     ``pooled`` = weights_g @ hidden (N, H, d_h), then per group ``mass`` = Σ_t weights_g (N, H).
 
+    **Stacked networks** (the twin critics, :class:`StackedAttentionEncoder`): ``w1`` (K, d_h, F_g), ``b1``
+    (K, d_h), ``u`` (K, N, H, d_h) and ``s`` (K, N, H) hold K networks that read the same ``feats`` and mask;
+    the outputs get the leading K too. The K networks' rows are one batch of K·N rows for every kernel, so
+    two critics cost one set of kernels, not two. Unstacked inputs run exactly the kernels they always did.
+
     The hidden activations (N × T × d_h: 30 KB a row) are the only big tensors of the encoder. Autograd would
     keep them for the backward pass and sweep them a dozen times in memory; here they live one chunk at a
     time (:data:`CHUNK_FLOATS`) and the backward recomputes them, so every sweep hits the cache. Only the
@@ -183,67 +188,107 @@ class ChunkedTokenPool(torch.autograd.Function):
         return [tuple(args[5 * g:5 * g + 5]) for g in range(n_groups)]
 
     @staticmethod
-    def _hidden(feats: torch.Tensor, w1: torch.Tensor, b1: torch.Tensor) -> torch.Tensor:
-        c, t, f = feats.shape
-        return torch.addmm(b1, feats.reshape(c * t, f), w1.t()).relu_().view(c, t, -1)
+    def _stack(groups: list[tuple[torch.Tensor, ...]]) -> int:
+        """K of stacked inputs (``w1`` is (K, d_h, F)), 0 for one network."""
+        return groups[0][1].shape[0] if groups[0][1].dim() == 3 else 0
 
     @staticmethod
-    def _chunk(n: int, tokens: int, width: int) -> int:
-        return max(1, CHUNK_FLOATS // max(1, tokens * width))
+    def _hidden(feats: torch.Tensor, w1: torch.Tensor, b1: torch.Tensor) -> torch.Tensor:
+        """relu(feats w1ᵀ + b1) of a row chunk (c, T, F): (c, T, d_h), or (K·c, T, d_h) for stacked ``w1``."""
+        c, t, f = feats.shape
+        if w1.dim() == 2:
+            return torch.addmm(b1, feats.reshape(c * t, f), w1.t()).relu_().view(c, t, -1)
+        k = w1.shape[0]
+        return torch.baddbmm(b1[:, None, :], feats.reshape(1, c * t, f).expand(k, c * t, f),
+                             w1.transpose(1, 2)).relu_().view(k * c, t, -1)
+
+    @staticmethod
+    def _rows(x: torch.Tensor, i: int, j: int, k: int) -> torch.Tensor:
+        """Rows i:j of (N, ...) or, stacked, of (K, N, ...) as (K·(j - i), ...)."""
+        return x[i:j] if not k else x[:, i:j].reshape(-1, *x.shape[2:])
+
+    @staticmethod
+    def _put(dst: torch.Tensor, i: int, j: int, k: int, value: torch.Tensor) -> None:
+        if not k:
+            dst[i:j] = value
+        else:
+            dst[:, i:j] = value.view(k, j - i, *value.shape[1:])
+
+    @staticmethod
+    def _chunk(n: int, tokens: int, width: int, k: int = 0) -> int:
+        return max(1, CHUNK_FLOATS // max(1, tokens * width * max(k, 1)))
 
     @staticmethod
     def forward(ctx: Any, pad_mask: torch.Tensor, n_groups: int, *args: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        weights, outputs = ChunkedTokenPool.pool(pad_mask, n_groups, *args)
+        ctx.n_groups = n_groups
+        ctx.save_for_backward(weights, *args)
+        return outputs
+
+    @staticmethod
+    def pool(pad_mask: torch.Tensor, n_groups: int, *args: torch.Tensor) -> tuple[torch.Tensor, tuple[torch.Tensor, ...]]:
+        """The forward computation without autograd: (attention weights (N, H, T), (*pooled, *masses))."""
         groups = ChunkedTokenPool._groups(args, n_groups)
+        k = ChunkedTokenPool._stack(groups)
+        rows, put = ChunkedTokenPool._rows, ChunkedTokenPool._put
         sizes = [g[0].shape[1] for g in groups]
-        n, heads = pad_mask.shape[0], groups[0][3].shape[1]
-        weights = groups[0][3].new_empty((n, heads, sum(sizes)))
+        n = pad_mask.shape[0]
+        weights = groups[0][3].new_empty((*groups[0][4].shape, sum(sizes)))  # (N, H, T) or (K, N, H, T)
         pooled = [u.new_empty(u.shape) for _, _, _, u, _ in groups]
-        step = ChunkedTokenPool._chunk(n, sum(sizes), groups[0][1].shape[0])
+        step = ChunkedTokenPool._chunk(n, sum(sizes), groups[0][1].shape[-2], k)
         for i in range(0, n, step):
             j = min(i + step, n)
             hs = [ChunkedTokenPool._hidden(f[i:j], w1, b1) for f, w1, b1, _, _ in groups]
-            scores = torch.cat([torch.baddbmm(s[i:j, :, None], u[i:j], hid.transpose(1, 2))
+            scores = torch.cat([torch.baddbmm(rows(s, i, j, k)[:, :, None], rows(u, i, j, k), hid.transpose(1, 2))
                                 for hid, (_, _, _, u, s) in zip(hs, groups, strict=True)], dim=2)
-            w = torch.softmax(scores.masked_fill_(pad_mask[i:j, None, :], float("-inf")), dim=-1)
-            weights[i:j] = w
+            mask = pad_mask[i:j, None, :] if not k else pad_mask[i:j, None, :].repeat(k, 1, 1)
+            w = torch.softmax(scores.masked_fill_(mask, float("-inf")), dim=-1)
+            put(weights, i, j, k, w)
             for g, (hid, w_g) in enumerate(zip(hs, w.split(sizes, dim=2), strict=True)):
-                pooled[g][i:j] = torch.bmm(w_g, hid)
-        masses = [w_g.sum(dim=2) for w_g in weights.split(sizes, dim=2)]
-        ctx.n_groups = n_groups
-        ctx.save_for_backward(weights, *args)
-        return (*pooled, *masses)
+                put(pooled[g], i, j, k, torch.bmm(w_g, hid))
+        masses = [w_g.sum(dim=-1) for w_g in weights.split(sizes, dim=-1)]
+        return weights, (*pooled, *masses)
 
     @staticmethod
     def backward(ctx: Any, *grads: torch.Tensor) -> tuple[torch.Tensor | None, ...]:
         weights, *args = ctx.saved_tensors
         G = ctx.n_groups
         groups = ChunkedTokenPool._groups(tuple(args), G)
+        k = ChunkedTokenPool._stack(groups)
+        rows, put = ChunkedTokenPool._rows, ChunkedTokenPool._put
         g_pooled, g_mass = grads[:G], grads[G:]
         sizes = [g[0].shape[1] for g in groups]
-        n = weights.shape[0]
+        n = weights.shape[-3]
         g_w1 = [torch.zeros_like(w1) for _, w1, _, _, _ in groups]
         g_b1 = [torch.zeros_like(b1) for _, _, b1, _, _ in groups]
         g_u = [torch.empty_like(u) for _, _, _, u, _ in groups]
         g_s = [torch.empty_like(s) for _, _, _, _, s in groups]
-        step = ChunkedTokenPool._chunk(n, sum(sizes), groups[0][1].shape[0])
+        step = ChunkedTokenPool._chunk(n, sum(sizes), groups[0][1].shape[-2], k)
         for i in range(0, n, step):
             j = min(i + step, n)
             hs = [ChunkedTokenPool._hidden(f[i:j], w1, b1) for f, w1, b1, _, _ in groups]
-            w = weights[i:j]
+            w = rows(weights, i, j, k)
             # d/d weights of pooled = w @ hidden and of mass = Σ w; then through the softmax
-            g_w = torch.cat([torch.baddbmm(gm[i:j, :, None], gp[i:j], hid.transpose(1, 2))
+            g_w = torch.cat([torch.baddbmm(rows(gm, i, j, k)[:, :, None], rows(gp, i, j, k), hid.transpose(1, 2))
                              for hid, gp, gm in zip(hs, g_pooled, g_mass, strict=True)], dim=2)
             g_scores = w * (g_w - (g_w * w).sum(dim=2, keepdim=True))
             for g, (hid, w_g, gs_g) in enumerate(zip(hs, w.split(sizes, dim=2), g_scores.split(sizes, dim=2),
                                                      strict=True)):
                 f, _, _, u, _ = groups[g]
-                g_s[g][i:j] = gs_g.sum(dim=2)
-                g_u[g][i:j] = torch.bmm(gs_g, hid)
+                put(g_s[g], i, j, k, gs_g.sum(dim=2))
+                put(g_u[g], i, j, k, torch.bmm(gs_g, hid))
                 # hidden feeds the scores (through u) and the pooled mean (through w): one product for both
-                g_h = torch.bmm(torch.cat([gs_g, w_g], dim=1).transpose(1, 2), torch.cat([u[i:j], g_pooled[g][i:j]], 1))
+                g_h = torch.bmm(torch.cat([gs_g, w_g], dim=1).transpose(1, 2),
+                                torch.cat([rows(u, i, j, k), rows(g_pooled[g], i, j, k)], 1))
                 g_h = torch.ops.aten.threshold_backward(g_h, hid, 0.0)  # relu: no gradient where it was cut
-                g_w1[g].addmm_(g_h.reshape(-1, g_h.shape[2]).t(), f[i:j].reshape(-1, f.shape[2]))
-                g_b1[g] += g_h.sum(dim=(0, 1))
+                if not k:
+                    g_w1[g].addmm_(g_h.reshape(-1, g_h.shape[2]).t(), f[i:j].reshape(-1, f.shape[2]))
+                    g_b1[g] += g_h.sum(dim=(0, 1))
+                else:
+                    g_hk = g_h.reshape(k, -1, g_h.shape[2])  # (K, c·T, d_h)
+                    fk = f[i:j].reshape(1, -1, f.shape[2]).expand(k, -1, -1)
+                    g_w1[g].baddbmm_(g_hk.transpose(1, 2), fk)
+                    g_b1[g] += g_hk.sum(dim=1)
         out: list[torch.Tensor | None] = [None, None]
         for g in range(G):
             out += [None, g_w1[g], g_b1[g], g_u[g], g_s[g]]
@@ -298,3 +343,108 @@ class AttentionEncoder(nn.Module):
         empty = pad_mask.all(dim=1)
         ctx = self.attn(q, tokens, pad_mask & ~empty[:, None]).masked_fill(empty[:, None], 0.0)
         return self.out(torch.cat([q, ctx], dim=-1))
+
+
+# ---------------------------------------------------------------------------------------------- stacked
+def stacked_linear(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
+    """K linear layers at once: ``weight`` (K, out, in), ``bias`` (K, out); ``x`` (K, N, in), or (N, in) read
+    by all K. Returns (K, N, out)."""
+    if x.dim() == 2:
+        x = x.expand(weight.shape[0], *x.shape)
+    return torch.baddbmm(bias[:, None, :], x, weight.transpose(1, 2))
+
+
+class StackedAttentionEncoder(nn.Module):
+    """K :class:`AttentionEncoder` networks of one architecture that read the same observations, computed
+    together: every parameter has a leading dimension K, and each step of the forward pass is one batched
+    kernel for all K (``torch.baddbmm``/``bmm`` over K, the per-token part as K·N rows of
+    :class:`ChunkedTokenPool`). The twin critics of SACD-A are one of these (K = 2).
+
+    The parameters are named as the plain encoder's, with ``.`` written ``__`` (``query_net__0__weight``
+    holds (K, 64, 33)); :meth:`from_state_dicts` / :meth:`state_dicts` convert from and to K plain state
+    dicts, so checkpoints keep the plain layout. The output (K, N, ``hidden_dim``) is the plain encoders'
+    up to float rounding (tests/drl/test_attention.py).
+    """
+
+    def __init__(self, encoders: list[AttentionEncoder]) -> None:
+        super().__init__()
+        first = encoders[0]
+        self.k = len(encoders)
+        self.num_heads = first.attn.num_heads
+        self.embed_dim = first.embed_dim
+        self.output_dim = first.output_dim
+        self.names = [name for name, _ in first.named_parameters()]
+        self.params = nn.ParameterDict({name.replace(".", "__"): nn.Parameter(torch.stack([
+            dict(e.named_parameters())[name].detach() for e in encoders]).clone()) for name in self.names})
+
+    def load_state_dicts(self, state_dicts: list[dict[str, torch.Tensor]]) -> None:
+        """Stack K plain :class:`AttentionEncoder` state dicts into the parameters (KeyError on a missing name)."""
+        if len(state_dicts) != self.k:
+            raise ValueError(f"{len(state_dicts)} state dicts for {self.k} stacked encoders")
+        with torch.no_grad():
+            for name in self.names:
+                self.p(name).copy_(torch.stack([sd[name] for sd in state_dicts]))
+
+    def state_dicts(self) -> list[dict[str, torch.Tensor]]:
+        """K plain :class:`AttentionEncoder` state dicts (copies)."""
+        return [{name: self.params[name.replace(".", "__")].detach()[i].clone() for name in self.names}
+                for i in range(self.k)]
+
+    def p(self, name: str) -> torch.Tensor:
+        return self.params[name.replace(".", "__")]
+
+    def forward(self, obs: torch.Tensor, pad_mask: torch.Tensor | None = None) -> torch.Tensor:
+        """``obs`` (N, D) normalised, read by all K; returns (K, N, ``hidden_dim``) (see AttentionEncoder)."""
+        p = self.p
+        query, wpt, vp = split_observation(obs)
+        if pad_mask is None:
+            pad_mask = padding_mask(wpt, vp)
+        n, k, h = obs.shape[0], self.k, self.num_heads
+        q = stacked_linear(stacked_linear(query, p("query_net.0.weight"), p("query_net.0.bias")).relu_(),
+                           p("query_net.2.weight"), p("query_net.2.bias"))  # (K, N, d)
+        const, maps = self._folded()
+        flat: list[torch.Tensor] = []
+        for (net, x), (query_map, query_bias, _, _) in zip((("wpt_net", wpt), ("vp_net", vp)), maps, strict=True):
+            u_s = torch.baddbmm(query_bias[:, None, :], q, query_map).view(k, n, h, -1)
+            flat += [x, p(f"{net}.0.weight"), p(f"{net}.0.bias"), u_s[..., :-1], u_s[..., -1]]
+        empty = pad_mask.all(dim=1)
+        pooled_mass = ChunkedTokenPool.apply(pad_mask & ~empty[:, None], 2, *flat)
+        out = const[:, None, :]
+        for (_, _, to_out, mass_to_out), pooled, mass in zip(maps, pooled_mass[:2], pooled_mass[2:], strict=True):
+            out = out + torch.bmm(pooled.reshape(k, n, -1), to_out) + torch.bmm(mass, mass_to_out)
+        ctx = out.masked_fill(empty[None, :, None], 0.0)
+        hid = stacked_linear(torch.cat([q, ctx], dim=-1), p("out.0.weight"), p("out.0.bias")).relu_()
+        return stacked_linear(hid, p("out.2.weight"), p("out.2.bias")).relu_()
+
+    def _folded(self) -> tuple[torch.Tensor, list[tuple[torch.Tensor, ...]]]:
+        """:meth:`TokenAttention._folded` for K networks at once (every product with a leading K)."""
+        p, k = self.p, self.k
+        d, h = self.embed_dim, self.num_heads
+        dh = d // h
+        w_q, b_q = p("attn.q_proj.weight").view(k, h, dh, d), p("attn.q_proj.bias").view(k, h, dh)
+        w_k, w_v = p("attn.kv_proj.weight").view(k, 2, h, dh, d).unbind(1)  # (K, H, dh, d) each
+        b_v = p("attn.kv_proj.bias")[:, d:].view(k, h, dh)
+        w_o = p("attn.out_proj.weight").view(k, d, h, dh)
+        const = p("attn.out_proj.bias") + torch.einsum("bohe,bhe->bo", w_o, b_v)
+        maps = []
+        for i, net in enumerate(("wpt_net", "vp_net")):
+            w2 = p(f"{net}.2.weight")[:, None]  # (K, 1, d, d_h): token = w2 @ hidden + c
+            c = (p(f"{net}.2.bias") + p("type_embed.weight")[:, i])[:, None, :, None]  # (K, 1, d, 1)
+            key_map = torch.cat([w_k @ w2, w_k @ c], dim=3) * dh**-0.5  # (K, H, dh, d_h + 1)
+            maps.append((torch.einsum("bhed,bhek->bdhk", w_q, key_map).reshape(k, d, -1),
+                         torch.einsum("bhe,bhek->bhk", b_q, key_map).reshape(k, -1),
+                         torch.einsum("bohe,bhek->bhko", w_o, w_v @ w2).reshape(k, -1, d),
+                         torch.einsum("bohe,bhe->bho", w_o, (w_v @ c)[..., 0])))
+        return const, maps
+
+
+class StackedLinear(nn.Module):
+    """K ``nn.Linear`` layers of one shape as one module: ``weight`` (K, out, in), ``bias`` (K, out)."""
+
+    def __init__(self, layers: list[nn.Linear]) -> None:
+        super().__init__()
+        self.weight = nn.Parameter(torch.stack([lin.weight.detach() for lin in layers]).clone())
+        self.bias = nn.Parameter(torch.stack([lin.bias.detach() for lin in layers]).clone())
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return stacked_linear(x, self.weight, self.bias)

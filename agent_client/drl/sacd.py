@@ -33,7 +33,7 @@ from torch import nn
 from sim_server.core.actions import N_ACTIONS
 from sim_server.core.features import OBS_DIM
 
-from .attention import AttentionEncoder, layer_init
+from .attention import AttentionEncoder, StackedAttentionEncoder, StackedLinear, layer_init
 from .experience import FleetStepper
 
 ALGO = "sacd-a"
@@ -114,6 +114,38 @@ class SoftQNetwork(nn.Module):
         return self.head(self.encoder(obs))
 
 
+class TwinSoftQNetwork(nn.Module):
+    """K soft-Q networks (the twin critics, K = 2) computed together: one set of kernels for all K
+    (:class:`~agent_client.drl.attention.StackedAttentionEncoder`). ``forward`` gives (K, N, |A|), network
+    i's Q-values in row i, the same as K :class:`SoftQNetwork` with those weights up to float rounding.
+    Checkpoints keep the plain layout: :meth:`state_dicts` / :meth:`load_state_dicts` convert K
+    :class:`SoftQNetwork` state dicts."""
+
+    def __init__(self, embed_dim: int = 64, num_heads: int = 4, hidden_dim: int = 256, k: int = 2) -> None:
+        super().__init__()
+        nets = [SoftQNetwork(embed_dim, num_heads, hidden_dim) for _ in range(k)]  # the plain initialisation
+        self.k = k
+        self.encoder = StackedAttentionEncoder([net.encoder for net in nets])
+        self.head = StackedLinear([net.head for net in nets])
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.head(self.encoder(obs))
+
+    def state_dicts(self) -> list[dict[str, torch.Tensor]]:
+        """K :class:`SoftQNetwork` state dicts (copies)."""
+        return [{**{f"encoder.{k}": v for k, v in enc.items()}, "head.weight": self.head.weight.detach()[i].clone(),
+                 "head.bias": self.head.bias.detach()[i].clone()}
+                for i, enc in enumerate(self.encoder.state_dicts())]
+
+    def load_state_dicts(self, state_dicts: list[dict[str, torch.Tensor]]) -> None:
+        """Load K :class:`SoftQNetwork` state dicts (an old checkpoint's ``qf1``, ``qf2``)."""
+        self.encoder.load_state_dicts([{k[len("encoder."):]: v for k, v in sd.items() if k.startswith("encoder.")}
+                                       for sd in state_dicts])
+        with torch.no_grad():
+            self.head.weight.copy_(torch.stack([sd["head.weight"] for sd in state_dicts]))
+            self.head.bias.copy_(torch.stack([sd["head.bias"] for sd in state_dicts]))
+
+
 def model_kwargs(args: Args) -> dict[str, int]:
     """What :func:`build_policy` needs to rebuild the actor from a checkpoint."""
     return {"embed_dim": args.embed_dim, "num_heads": args.num_heads, "hidden_dim": args.hidden_dim}
@@ -121,6 +153,28 @@ def model_kwargs(args: Args) -> dict[str, int]:
 
 def build_policy(model: dict[str, int]) -> Actor:
     return Actor(**model)
+
+
+def stacked_optimizer_state(saved: dict[str, Any], optimizer: torch.optim.Optimizer, k: int) -> dict[str, Any]:
+    """A saved critic optimiser state for the stacked critics: as it is, or, from a checkpoint of the
+    two-network layout (one Adam over ``qf1``'s then ``qf2``'s parameters, k·P of them), each moment of
+    parameter i stacked from the K networks' (i, i + P, ...) — the same optimiser state, restacked."""
+    params = [p for g in optimizer.param_groups for p in g["params"]]
+    old = saved["param_groups"][0]["params"]
+    if len(saved["param_groups"]) != 1 or len(old) == len(params):
+        return saved
+    if len(old) != k * len(params):
+        raise ValueError(f"critic optimiser state for {len(old)} parameters, expected {len(params)} or "
+                         f"{k * len(params)}")
+    n, state = len(params), {}
+    for i in range(n):
+        parts = [saved["state"].get(old[i + j * n]) for j in range(k)]
+        if any(p is None for p in parts):
+            continue  # never stepped
+        state[i] = {key: (torch.stack([p[key] for p in parts]) if key != "step" else parts[0][key])
+                    for key in parts[0]}
+    group = {**saved["param_groups"][0], "params": list(range(n))}
+    return {"state": state, "param_groups": [group]}
 
 
 # ---------------------------------------------------------------------------------------------- buffer
@@ -173,10 +227,9 @@ class SACD:
         torch.manual_seed(seed)
         kw = model_kwargs(args)
         self.actor = Actor(**kw).to(self.device)
-        self.qf1 = SoftQNetwork(**kw).to(self.device)
-        self.qf2 = SoftQNetwork(**kw).to(self.device)
-        self.qf1_target = SoftQNetwork(**kw).to(self.device)
-        self.qf2_target = SoftQNetwork(**kw).to(self.device)
+        # the twin critics and their targets, each pair one stacked network (row 0: Q1, row 1: Q2)
+        self.qf = TwinSoftQNetwork(**kw).to(self.device)
+        self.qf_target = TwinSoftQNetwork(**kw).to(self.device)
         self.log_alpha = torch.tensor(float(np.log(args.alpha_init)), device=self.device, requires_grad=True)
         self.target_entropy = args.target_entropy_scale * float(np.log(N_ACTIONS))
         self.buffer = ReplayBuffer(args.buffer_size)
@@ -189,14 +242,14 @@ class SACD:
         a = self.args
         # foreach: a few kernels per optimiser step instead of a dozen per parameter (the same Adam; not
         # fused=True: that does not move the weights' version counters, which attention._folded relies on)
-        self.q_optimizer = torch.optim.Adam(list(self.qf1.parameters()) + list(self.qf2.parameters()), lr=a.q_lr,
-                                            eps=a.adam_eps, foreach=True)
+        # Adam is elementwise: one optimiser over the stacked critics is the old one over qf1's and qf2's
+        # parameters (same order: every parameter of Q1 and Q2 stacked, see load_state_dict)
+        self.q_optimizer = torch.optim.Adam(self.qf.parameters(), lr=a.q_lr, eps=a.adam_eps, foreach=True)
         self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=a.policy_lr, eps=a.adam_eps, foreach=True)
         self.alpha_optimizer = torch.optim.Adam([self.log_alpha], lr=a.alpha_lr, eps=a.adam_eps, foreach=True)
 
     def _sync_targets(self) -> None:
-        self.qf1_target.load_state_dict(self.qf1.state_dict())
-        self.qf2_target.load_state_dict(self.qf2.state_dict())
+        self.qf_target.load_state_dict(self.qf.state_dict())
 
     @property
     def alpha(self) -> float:
@@ -244,10 +297,11 @@ class SACD:
         alpha = self.log_alpha.exp().detach()
         with torch.no_grad():
             p_next, logp_next = self.actor(nxt)
-            q_next = torch.min(self.qf1_target(nxt), self.qf2_target(nxt))
+            q_next_both = self.qf_target(nxt)
+            q_next = torch.min(q_next_both[0], q_next_both[1])
             v_next = (p_next * (q_next - alpha * logp_next)).sum(dim=1)
             target = rew + a.gamma * (1.0 - done) * v_next
-        q1_all, q2_all = self.qf1(obs), self.qf2(obs)
+        q1_all, q2_all = self.qf(obs).unbind(0)
         q1 = q1_all.gather(1, act[:, None]).squeeze(1)
         q2 = q2_all.gather(1, act[:, None]).squeeze(1)
         qf1_loss = F.mse_loss(q1, target)
@@ -274,8 +328,7 @@ class SACD:
             self.alpha_optimizer.step()
 
         with torch.no_grad():
-            for net, tgt in ((self.qf1, self.qf1_target), (self.qf2, self.qf2_target)):
-                torch._foreach_lerp_(list(tgt.parameters()), list(net.parameters()), a.tau)
+            torch._foreach_lerp_(list(self.qf_target.parameters()), list(self.qf.parameters()), a.tau)
         self.updates += 1
         return {"losses/qf1_loss": qf1_loss.item(), "losses/qf2_loss": qf2_loss.item(),
                 "losses/qf1_values": q1.mean().item(), "losses/actor_loss": actor_loss.item(),
@@ -284,16 +337,14 @@ class SACD:
     # ------------------------------------------------------------------ checkpoints
     def weights(self) -> dict[str, Any]:
         """The networks and the temperature: what a checkpoint keeps and the next task starts from."""
-        return {"actor": self.actor.state_dict(), "qf1": self.qf1.state_dict(), "qf2": self.qf2.state_dict(),
-                "qf1_target": self.qf1_target.state_dict(), "qf2_target": self.qf2_target.state_dict(),
-                "log_alpha": self.log_alpha.detach().clone()}
+        (q1, q2), (q1_target, q2_target) = self.qf.state_dicts(), self.qf_target.state_dicts()
+        return {"actor": self.actor.state_dict(), "qf1": q1, "qf2": q2, "qf1_target": q1_target,
+                "qf2_target": q2_target, "log_alpha": self.log_alpha.detach().clone()}
 
     def load_weights(self, w: dict[str, Any]) -> None:
         self.actor.load_state_dict(w["actor"])
-        self.qf1.load_state_dict(w["qf1"])
-        self.qf2.load_state_dict(w["qf2"])
-        self.qf1_target.load_state_dict(w["qf1_target"])
-        self.qf2_target.load_state_dict(w["qf2_target"])
+        self.qf.load_state_dicts([w["qf1"], w["qf2"]])
+        self.qf_target.load_state_dicts([w["qf1_target"], w["qf2_target"]])
         with torch.no_grad():
             self.log_alpha.copy_(w["log_alpha"])
 
@@ -314,7 +365,7 @@ class SACD:
 
     def load_state_dict(self, d: dict[str, Any]) -> None:
         self.load_weights(d["weights"])
-        self.q_optimizer.load_state_dict(d["q_optimizer"])
+        self.q_optimizer.load_state_dict(stacked_optimizer_state(d["q_optimizer"], self.q_optimizer, self.qf.k))
         self.actor_optimizer.load_state_dict(d["actor_optimizer"])
         self.alpha_optimizer.load_state_dict(d["alpha_optimizer"])
         self.env_steps = int(d["env_steps"])

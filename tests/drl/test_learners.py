@@ -64,9 +64,9 @@ def test_sacd_targets_and_temperature() -> None:
     for _ in range(3):
         learner.iterate(st)
     assert learner.alpha != alpha0  # auto-tuned
-    for net, tgt in ((learner.qf1, learner.qf1_target), (learner.qf2, learner.qf2_target)):
-        p = torch.cat([x.flatten() for x in net.parameters()])
-        q = torch.cat([x.flatten() for x in tgt.parameters()])
+    for net, tgt in zip(learner.qf.state_dicts(), learner.qf_target.state_dicts(), strict=True):  # Q1, Q2
+        p = torch.cat([x.flatten() for x in net.values()])
+        q = torch.cat([x.flatten() for x in tgt.values()])
         assert not torch.equal(p, q) and (p - q).abs().max() < 0.1  # Polyak: behind, but close
     assert learner.buffer.size == learner.env_steps  # every aircraft's transition, one shared buffer
 

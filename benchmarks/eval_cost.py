@@ -1,0 +1,148 @@
+"""Evaluation cost of agents, in CPU seconds per traffic day, measured side by side in one run.
+
+    PYTHONPATH=. python benchmarks/eval_cost.py [--agents heuristic,d2mav-a] [--task T5] [--days 1]
+                                                [--repeat 1] [--profile AGENT]
+
+Prints ONE JSON line. Each agent flies days ``0..days-1`` of seed 0 through
+``agent_client.cli.eval.run_chunk`` (what one ``aamcm eval`` worker does for a chunk), in a fresh
+subprocess with one torch / BLAS thread, and the cost is that subprocess's CPU seconds for the chunk
+(``time.process_time``, so other jobs on a shared machine barely move it) divided by the days; a 3-min
+chunk flown first, untimed, takes the one-off costs of a worker (imports, loading the compiled kernels and
+the checkpoint) out of the figure. With
+``--repeat`` > 1 the agents alternate and the medians are reported. ``ratio`` is each agent's cost over the
+first agent's (so with the default order, ``d2mav-a`` / ``heuristic``); ``aircraft_steps`` is the number of
+(aircraft, decision step) pairs the agent was asked to act on, the same for every agent only while their
+flights end at the same times.
+
+``--profile AGENT`` runs one chunk of that agent under cProfile in this process instead and prints the
+top functions by cumulative time (to stderr) before the JSON line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import json
+import os
+import pstats
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def job(agent: str, task: str, days: int) -> dict[str, Any]:
+    """The chunk description ``run_chunk`` takes (the defaults of ``aamcm eval``)."""
+    return {"index": 0, "agent": agent, "days": list(range(days)), "task": task, "energy": (20.0, 250.0),
+            "seed": 0, "scenario": "nyc", "window_h": None, "zero_population": False}
+
+
+def measure(agent: str, task: str, days: int) -> dict[str, float]:
+    """CPU seconds of one ``run_chunk`` of ``agent`` in this process (after building the agent once)."""
+    import torch
+
+    from agent_client import local
+    from agent_client.cli.eval import run_chunk
+
+    torch.set_num_threads(1)
+    from agent_client.agents import base
+
+    # untimed first: imports, the compiled kernels' cache, the agent's checkpoint (once per eval worker)
+    run_chunk({**job(agent, task, 1), "window_h": 0.05}, progress=lambda _x: None)
+    steps, parts = [0], {"observe": 0.0, "act": 0.0}
+    real_batch = local.observation_batch
+
+    def counting(sim: Any, slots: Any) -> Any:
+        t = time.process_time()
+        steps[0] += len(slots)
+        try:
+            return real_batch(sim, slots)
+        finally:
+            parts["observe"] += time.process_time() - t
+
+    acts: dict[type, Any] = {}
+
+    def timed_act(self: Any, batch: Any) -> Any:
+        t = time.process_time()
+        try:
+            return acts[type(self)](self, batch)
+        finally:
+            parts["act"] += time.process_time() - t
+
+    from agent_client.agents import make_agent
+
+    cls = type(make_agent(agent, base.AgentContext(_scenario(), task)))
+    acts[cls] = cls.act
+    cls.act = timed_act  # type: ignore[method-assign]
+    local.observation_batch = counting  # type: ignore[assignment]
+    t0, w0 = time.process_time(), time.perf_counter()
+    try:
+        out = run_chunk(job(agent, task, days), progress=lambda _x: None)
+    finally:
+        cls.act, local.observation_batch = acts[cls], real_batch  # type: ignore[method-assign]
+    cpu, wall = time.process_time() - t0, time.perf_counter() - w0
+    return {"cpu_s_per_day": cpu / days, "wall_s_per_day": wall / days,
+            "observe_cpu_s_per_day": parts["observe"] / days, "act_cpu_s_per_day": parts["act"] / days,
+            "aircraft_steps_per_day": steps[0] / days, "us_per_aircraft_step": 1e6 * cpu / max(1, steps[0]),
+            "flights": float(len(out["terminal"]))}
+
+
+def _scenario() -> Any:
+    from sim_server.core.scenario import load_scenario
+
+    return load_scenario("nyc")
+
+
+def _run_worker(agent: str, a: argparse.Namespace) -> dict[str, float]:
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", agent, "--task", a.task, "--days", str(a.days)]
+    res = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False)
+    if res.returncode:
+        raise SystemExit(f"benchmark worker for {agent} failed:\n{res.stderr[-2000:]}")
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--agents", default="heuristic,d2mav-a", help="comma-separated agent kinds (first = reference)")
+    p.add_argument("--task", default="T5")
+    p.add_argument("--days", type=int, default=1, help="traffic days per measurement (one chunk)")
+    p.add_argument("--repeat", type=int, default=1)
+    p.add_argument("--profile", metavar="AGENT", help="profile one chunk of AGENT with cProfile (stderr)")
+    p.add_argument("--worker", metavar="AGENT", help=argparse.SUPPRESS)
+    a = p.parse_args()
+    if a.worker:
+        print(json.dumps(measure(a.worker, a.task, a.days)))
+        return
+    if a.profile:
+        prof = cProfile.Profile()
+        prof.enable()
+        r = measure(a.profile, a.task, a.days)
+        prof.disable()
+        pstats.Stats(prof, stream=sys.stderr).sort_stats("cumulative").print_stats(45)
+        print(json.dumps({"agent": a.profile, **r}))
+        return
+    agents = [s.strip() for s in a.agents.split(",") if s.strip()]
+    load0 = os.getloadavg()
+    runs: dict[str, list[dict[str, float]]] = {k: [] for k in agents}
+    for _ in range(a.repeat):
+        for agent in agents:
+            runs[agent].append(_run_worker(agent, a))
+    result: dict[str, Any] = {"task": a.task, "days": a.days, "repeat": a.repeat, "torch_threads": 1,
+                              "clock": "process_time"}
+    for agent, rs in runs.items():
+        result[agent] = {k: round(statistics.median(r[k] for r in rs), 3) for k in rs[0]}
+        result[agent]["cpu_range"] = [round(min(r["cpu_s_per_day"] for r in rs), 3),
+                                      round(max(r["cpu_s_per_day"] for r in rs), 3)]
+    ref = result[agents[0]]["cpu_s_per_day"]
+    result["ratio"] = {agent: round(result[agent]["cpu_s_per_day"] / ref, 3) for agent in agents}
+    result["loadavg_before_after"] = [round(load0[0], 2), round(os.getloadavg()[0], 2)]
+    print(json.dumps(result))
+
+
+if __name__ == "__main__":
+    main()
