@@ -1,7 +1,7 @@
 """Evaluation cost of agents, in CPU seconds per traffic day, measured side by side in one run.
 
     PYTHONPATH=. python benchmarks/eval_cost.py [--agents heuristic,d2mav-a] [--task T5] [--days 1]
-                                                [--repeat 1] [--profile AGENT]
+                                                [--repeat 1] [--baseline GIT_REF] [--profile AGENT]
 
 Prints ONE JSON line. Each agent flies days ``0..days-1`` of seed 0 through
 ``agent_client.cli.eval.run_chunk`` (what one ``aamcm eval`` worker does for a chunk), in a fresh
@@ -12,7 +12,10 @@ the checkpoint) out of the figure. With
 ``--repeat`` > 1 the agents alternate and the medians are reported. ``ratio`` is each agent's cost over the
 first agent's (so with the default order, ``d2mav-a`` / ``heuristic``); ``aircraft_steps`` is the number of
 (aircraft, decision step) pairs the agent was asked to act on, the same for every agent only while their
-flights end at the same times.
+flights end at the same times; ``ratio_per_aircraft_step`` compares the cost per such pair. ``--days`` is
+also the batch: a chunk of D days is one simulation of D episodes, so the agent acts on D times as many
+aircraft per call (``aamcm eval`` flies chunks of up to 25 days). ``--baseline REF`` measures the code of
+git ``REF`` the same way (``git archive``, alternating with the current code).
 
 ``--profile AGENT`` runs one chunk of that agent under cProfile in this process instead and prints the
 top functions by cumulative time (to stderr) before the JSON line.
@@ -28,6 +31,7 @@ import pstats
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -97,8 +101,8 @@ def _scenario() -> Any:
     return load_scenario("nyc")
 
 
-def _run_worker(agent: str, a: argparse.Namespace) -> dict[str, float]:
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+def _run_worker(agent: str, a: argparse.Namespace, tree: Path = ROOT) -> dict[str, float]:
+    env = {**os.environ, "PYTHONPATH": str(tree), "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
     cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", agent, "--task", a.task, "--days", str(a.days)]
     res = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False)
     if res.returncode:
@@ -112,6 +116,7 @@ def main() -> None:
     p.add_argument("--task", default="T5")
     p.add_argument("--days", type=int, default=1, help="traffic days per measurement (one chunk)")
     p.add_argument("--repeat", type=int, default=1)
+    p.add_argument("--baseline", metavar="GIT_REF", help="also measure the code of this commit (alternating)")
     p.add_argument("--profile", metavar="AGENT", help="profile one chunk of AGENT with cProfile (stderr)")
     p.add_argument("--worker", metavar="AGENT", help=argparse.SUPPRESS)
     a = p.parse_args()
@@ -128,18 +133,31 @@ def main() -> None:
         return
     agents = [s.strip() for s in a.agents.split(",") if s.strip()]
     load0 = os.getloadavg()
-    runs: dict[str, list[dict[str, float]]] = {k: [] for k in agents}
-    for _ in range(a.repeat):
-        for agent in agents:
-            runs[agent].append(_run_worker(agent, a))
     result: dict[str, Any] = {"task": a.task, "days": a.days, "repeat": a.repeat, "torch_threads": 1,
                               "clock": "process_time"}
-    for agent, rs in runs.items():
-        result[agent] = {k: round(statistics.median(r[k] for r in rs), 3) for k in rs[0]}
-        result[agent]["cpu_range"] = [round(min(r["cpu_s_per_day"] for r in rs), 3),
-                                      round(max(r["cpu_s_per_day"] for r in rs), 3)]
-    ref = result[agents[0]]["cpu_s_per_day"]
-    result["ratio"] = {agent: round(result[agent]["cpu_s_per_day"] / ref, 3) for agent in agents}
+    with tempfile.TemporaryDirectory() as tmp:
+        trees = {"current": ROOT}
+        if a.baseline:
+            from benchmarks.learner_throughput import checkout_tree
+
+            base, result["baseline_ref"] = checkout_tree(a.baseline, Path(tmp) / "baseline")
+            trees = {"baseline": base, "current": ROOT}
+        runs: dict[tuple[str, str], list[dict[str, float]]] = {(t, g): [] for t in trees for g in agents}
+        for _ in range(a.repeat):
+            for tree, path in trees.items():
+                for agent in agents:
+                    runs[tree, agent].append(_run_worker(agent, a, path))
+    for tree in trees:
+        target = result if tree == "current" else result.setdefault("baseline", {})
+        for agent in agents:
+            rs = runs[tree, agent]
+            target[agent] = {k: round(statistics.median(r[k] for r in rs), 3) for k in rs[0]}
+            target[agent]["cpu_range"] = [round(min(r["cpu_s_per_day"] for r in rs), 3),
+                                          round(max(r["cpu_s_per_day"] for r in rs), 3)]
+        ref = target[agents[0]]
+        target["ratio"] = {g: round(target[g]["cpu_s_per_day"] / ref["cpu_s_per_day"], 3) for g in agents}
+        target["ratio_per_aircraft_step"] = {g: round(target[g]["us_per_aircraft_step"] / ref["us_per_aircraft_step"],
+                                                      3) for g in agents}
     result["loadavg_before_after"] = [round(load0[0], 2), round(os.getloadavg()[0], 2)]
     print(json.dumps(result))
 

@@ -114,6 +114,18 @@ def measure(task: str, episodes: int, warmup: int, seconds: float, seed: int) ->
     return out
 
 
+def checkout_tree(ref: str, dest: Path) -> tuple[Path, str]:
+    """The files of git ``ref`` of this repository under ``dest`` (``git archive``); (dest, "REF (short sha)")."""
+    dest.mkdir(parents=True)
+    archive = subprocess.run(["git", "-C", str(ROOT), "archive", ref], capture_output=True, check=False)
+    if archive.returncode:
+        raise SystemExit(f"cannot read git ref {ref!r}: {archive.stderr.decode().strip()}")
+    subprocess.run(["tar", "-x", "-C", str(dest)], input=archive.stdout, check=True)
+    commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", ref], capture_output=True, text=True,
+                            check=True).stdout.strip()
+    return dest, f"{ref} ({commit})"
+
+
 def _run_worker(pythonpath: Path, a: argparse.Namespace) -> dict[str, float]:
     env = {**os.environ, "PYTHONPATH": str(pythonpath), "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
     cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", "--task", a.task, "--episodes", str(a.episodes),
@@ -150,16 +162,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         trees = {"current": ROOT}
         if a.baseline:
-            base = Path(tmp) / "baseline"
-            base.mkdir()
-            archive = subprocess.run(["git", "-C", str(ROOT), "archive", a.baseline], capture_output=True, check=False)
-            if archive.returncode:
-                raise SystemExit(f"cannot read git ref {a.baseline!r}: {archive.stderr.decode().strip()}")
-            subprocess.run(["tar", "-x", "-C", str(base)], input=archive.stdout, check=True)
+            base, result["baseline_ref"] = checkout_tree(a.baseline, Path(tmp) / "baseline")
             trees = {"baseline": base, "current": ROOT}
-            commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", a.baseline], capture_output=True,
-                                    text=True, check=True).stdout.strip()
-            result["baseline_ref"] = f"{a.baseline} ({commit})"
         runs: dict[str, list[dict[str, float]]] = {k: [] for k in trees}
         for _ in range(a.repeat):
             for name, tree in trees.items():
