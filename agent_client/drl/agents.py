@@ -5,8 +5,8 @@ run folder (the ``best.pt`` of its last curriculum task that has one). ``--kind 
 policy shipped in the package, ``agent_client/drl/policies/<kind>.pt`` (:func:`shipped_policy`). It acts
 greedily (the most probable action) on the normalised observation, every aircraft of a batch in one forward
 pass (on the CPU through :class:`~agent_client.drl.inference.GreedyPolicy`, the same logits bit for bit
-without the module machinery). The training loop evaluates its current policy through the same class (:meth:`PolicyAgent.from_policy`),
-so what is evaluated while training is what is deployed.
+without the module machinery). The training loop evaluates its current policy through the same class
+(:meth:`PolicyAgent.from_policy`), so what is evaluated while training is what is deployed.
 
 An agent loaded from a checkpoint sets torch to one CPU thread (:data:`INFERENCE_THREADS`): its batches
 are a few hundred rows, where a second thread only waits, and the processes that load one (an

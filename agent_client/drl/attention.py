@@ -226,7 +226,8 @@ class ChunkedTokenPool(torch.autograd.Function):
         return outputs
 
     @staticmethod
-    def pool(pad_mask: torch.Tensor, n_groups: int, *args: torch.Tensor) -> tuple[torch.Tensor, tuple[torch.Tensor, ...]]:
+    def pool(pad_mask: torch.Tensor, n_groups: int,
+             *args: torch.Tensor) -> tuple[torch.Tensor, tuple[torch.Tensor, ...]]:
         """The forward computation without autograd: (attention weights (N, H, T), (*pooled, *masses))."""
         groups = ChunkedTokenPool._groups(args, n_groups)
         k = ChunkedTokenPool._stack(groups)

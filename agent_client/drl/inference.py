@@ -21,13 +21,14 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .attention import QUERY_SLICES, VP_FEATURES, WPT_FEATURES, AttentionEncoder, ChunkedTokenPool
 from sim_server.core.features import N_WPT, VP_SLICE, WPT_SLICE
+
+from .attention import QUERY_SLICES, VP_FEATURES, WPT_FEATURES, AttentionEncoder, ChunkedTokenPool
 
 
 def policy_head(policy: nn.Module) -> nn.Linear:
     """The logits layer of an SACD-A actor (``head``) or a D2MAV-A actor-critic (``actor``)."""
-    head = getattr(policy, "head", None) if not hasattr(policy, "critic") else policy.actor
+    head = policy.actor if hasattr(policy, "critic") else getattr(policy, "head", None)
     if not isinstance(head, nn.Linear):
         raise TypeError(f"{type(policy).__name__} has no logits layer (head/actor)")
     return head
