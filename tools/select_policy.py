@@ -1,0 +1,82 @@
+"""Choose between trained checkpoints on validation days that no run selected on, never on evaluation days.
+
+Each training run keeps the ``best.pt`` of its own short validation (the first ``--eval-days`` days of
+the validation stream). To choose *between* runs without touching the held-out evaluation days, this
+tool flies every candidate on a later stretch of the validation stream (default: 20 days from
+2,000,100, which no run's ``--eval-days`` reaches) with the evaluation's static field, and prints the
+reached-vertiport and loss-of-control fractions with the paired difference against the first candidate.
+
+    python tools/select_policy.py --task T5 d2mav-a:runs/a/T5/best.pt d2mav-a:runs/b/T5/best.pt
+
+It prints one JSON line per candidate and a last line naming the best one by reached-vertiport.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
+
+import numpy as np
+
+from agent_client.cli.eval import run_chunk
+from sim_server.core.days import EVALUATION_START, STREAM_SIZE, VALIDATION_START
+from sim_server.core.terminal import CODE, REACHED_VERTIPORT
+from sim_server.episode import parse_energy
+
+SELECTION_OFFSET = 100  # past any run's --eval-days, so no candidate was chosen on these days
+
+
+def per_day(result: dict, days: list[int]) -> tuple[np.ndarray, np.ndarray]:
+    """Per-day fractions (reached a vertiport, loss of control) of one candidate's flights."""
+    reached_codes = list(REACHED_VERTIPORT)  # terminal codes
+    reached, loc = [], []
+    for d in days:
+        term = result["terminal"][result["day"] == d]
+        reached.append(np.isin(term, reached_codes).mean())
+        loc.append((term == CODE["loss_of_control"]).mean())
+    return np.asarray(reached), np.asarray(loc)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("candidates", nargs="+", metavar="KIND:CHECKPOINT")
+    ap.add_argument("--task", default="T5")
+    ap.add_argument("--energy", default="20-250")
+    ap.add_argument("--days", type=int, default=20)
+    ap.add_argument("--first", type=int, default=VALIDATION_START + SELECTION_OFFSET,
+                    help="first validation day flown (default: %(default)s)")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--seed", type=int, default=0)
+    a = ap.parse_args(argv)
+    if not (VALIDATION_START <= a.first and a.first + a.days <= VALIDATION_START + STREAM_SIZE):
+        print(f"--first {a.first}: selection flies validation days only "
+              f"({VALIDATION_START}..{VALIDATION_START + STREAM_SIZE - 1}), never evaluation days "
+              f"({EVALUATION_START}..)", file=sys.stderr)
+        return 2
+    days = list(range(a.first, a.first + a.days))
+    jobs = [{"index": i, "agent": c, "days": days, "seed": a.seed, "task": a.task, "scenario": "nyc",
+             "energy": parse_energy(a.energy), "window_h": None} for i, c in enumerate(a.candidates)]
+    with ProcessPoolExecutor(a.workers, mp_context=get_context("spawn")) as pool:
+        results = list(pool.map(run_chunk, jobs))
+    base_reached = None
+    scores = []
+    for c, r in zip(a.candidates, results, strict=True):
+        reached, loc = per_day(r, days)
+        if base_reached is None:
+            base_reached = reached
+        diff = reached - base_reached
+        scores.append(float(reached.mean()))
+        print(json.dumps({"candidate": c, "days": f"{days[0]}..{days[-1]}", "flights": int(len(r["terminal"])),
+                          "reached": round(100 * reached.mean(), 2), "loss_of_control": round(100 * loc.mean(), 2),
+                          "minus_first_reached": round(100 * diff.mean(), 2),
+                          "minus_first_2se": round(200 * diff.std(ddof=1) / np.sqrt(len(days)), 2)
+                          if len(days) > 1 else None}))
+    print(json.dumps({"best": a.candidates[int(np.argmax(scores))]}))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
