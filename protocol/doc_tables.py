@@ -20,9 +20,8 @@ from typing import Any
 
 import msgspec
 
-from sim_server.core.features import FEATURES
-
 from . import messages
+from .features import FEATURES
 from .validation import REASON_HELP, REASONS
 
 MESSAGE_ORDER = (

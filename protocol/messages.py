@@ -30,15 +30,11 @@ import msgspec
 import numpy as np
 from msgspec import UNSET, Meta, UnsetType
 
-# the MDP's vocabulary is declared once, in the core; the wire documents and validates it
-from sim_server.core.actions import ACTION_NAMES, TURN_DEG
-from sim_server.core.features import NAMES as FEATURE_NAMES
-from sim_server.core.features import OBS_DIM, is_obs_dim
-from sim_server.core.reward_terms import REWARD_TERMS
-from sim_server.core.terminal import TERMINAL_STATES
-
+from .features import NAMES as FEATURE_NAMES
+from .features import OBS_DIM, is_obs_dim
 from .keys import ID_PATTERN
 from .reasons import MAX_AIRCRAFT, MAX_DEPTH, MAX_STR, MAX_WAYPOINTS, REASONS, ProtocolError
+from .vocabulary import ACTION_NAMES, REWARD_TERMS, TERMINAL_STATES, TURN_DEG
 
 SCHEMA_VERSION = 2
 """Version of the wire schema; every encoded message carries it as ``v``."""
@@ -311,7 +307,7 @@ class OwnshipState(Message, tag="state", eq=False):
     t: float
     """Sim time [s] since the episode window opened."""
     obs: F4Array
-    """Observation s_t, float32, shape (D,), raw units, order of ``sim_server.core.features.NAMES``: D = 128 on
+    """Observation s_t, float32, shape (D,), raw units, order of ``protocol.features.NAMES``: D = 128 on
     nyc, 41 + 3 per vertiport of the sim's scenario (its ``info`` reply gives ``obs_dim``, ``feature_names``)."""
     lat: float
     """Latitude [deg], WGS84, in [-90, 90]."""

@@ -6,7 +6,7 @@ semantic checks (:mod:`protocol.validation`, which re-exports it), so it depends
 
 from __future__ import annotations
 
-from sim_server.core.errors import AamcmError
+from .errors import AamcmError
 
 REASONS: tuple[str, ...] = (
     "garbage",

@@ -6,11 +6,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-ACTION_NAMES = ("turn_left_5", "turn_left_1", "hold_heading", "turn_right_1", "turn_right_5", "no_action", "use_route")
+from protocol import vocabulary  # the action names and turns are wire vocabulary, declared there
+
+ACTION_NAMES = vocabulary.ACTION_NAMES
 N_ACTIONS = len(ACTION_NAMES)
-TURN_DEG = np.array([-5.0, -1.0, 0.0, 1.0, 5.0])  # heading change per decision step of actions 0..4 [deg]
-NO_ACTION = 5
-USE_ROUTE = 6
+TURN_DEG = np.array(vocabulary.TURN_DEG)  # heading change per decision step of actions 0..4 [deg]
+NO_ACTION = ACTION_NAMES.index("no_action")
+USE_ROUTE = ACTION_NAMES.index("use_route")
 UNSET = -1  # no action received: treated as no_action
 
 

@@ -1,8 +1,8 @@
 """The core's small exception hierarchy; shells turn these into reason strings at their boundary."""
 
+from protocol.errors import AamcmError
 
-class AamcmError(Exception):
-    """Base of every error raised by aamcm on purpose."""
+__all__ = ["AamcmError", "ActionError", "ConfigError", "ScenarioError", "StackError"]
 
 
 class ConfigError(AamcmError, ValueError):

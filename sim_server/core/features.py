@@ -1,14 +1,11 @@
-"""The ownship observation s_t = O_t || V_t || h_t: names, units, order and normalisation.
+"""The core's view of the observation: slices, offsets and normalisation of the feature table.
 
-What each feature means: docs/model.md#12-observation.
-
-This table is the one place the features are declared; the core builds the vector in this order, the
-wire protocol documents it from here, the Gym adapter derives its spaces from it and the agents index it
-by name. O_t (17) and V_t (24) are fixed; h_t has 3 features per vertiport of the scenario, so a scenario
-of V vertiports has 41 + 3·V features: :func:`observation_layout` gives the table for any V, and the
-module-level constants (:data:`FEATURES`, :data:`INDEX`, :data:`OBS_DIM` = 128, the slices, ...) are the
-layout of the default scenario nyc (29 vertiports). The vertiport block is the last one, so the first 41
-features have the same names and positions in every layout.
+What each feature means: docs/model.md#12-observation. The features themselves (names, units, scales, order)
+are declared once, in :mod:`protocol.features`, because the wire carries them; this module re-exports them and
+adds what the core and the agents compute from the table: the :class:`ObservationLayout` of a scenario of any
+vertiport count (index by name, scales, the slices of the three blocks and of the repeated groups) and the
+normalisation. The module-level constants (:data:`FEATURES`, :data:`INDEX`, :data:`OBS_DIM` = 128, the slices,
+...) are the layout of the default scenario nyc (29 vertiports).
 """
 
 from __future__ import annotations
@@ -18,56 +15,19 @@ from functools import lru_cache
 
 import numpy as np
 
-N_WPT = 2  # route waypoints in O_t
-N_THETA = 20  # hazard probes on the ring of radius R_field around ownship
-N_VERTIPORTS = 29  # of the default scenario nyc; other scenarios: observation_layout(n)
-VP_FEATURES = 3  # per vertiport in h_t: distance, bearing, P_H
-
-
-@dataclass(frozen=True)
-class Feature:
-    """One observation feature: its name, unit and the scale that maps it to about [-1, 1]."""
-
-    name: str
-    unit: str
-    scale: float  # normalised value = raw / scale (clipped to [-10, 10])
-    description: str
-
-
-def _features(n_vertiports: int) -> list[Feature]:
-    f: list[Feature] = [
-        Feature("heading", "deg", 180.0, "true heading psi, [0, 360)"),
-        Feature("altitude", "m", 1000.0, "altitude z above ground"),
-        Feature("accel_h", "m/s^2", 2.0, "horizontal acceleration dv_xy/dt"),
-        Feature("tas_h", "m/s", 50.0, "horizontal true airspeed v_xy"),
-        Feature("energy", "kWh", 100.0, "remaining battery energy E"),
-        Feature("energy_rate", "kWh/s", 0.15, "energy used per second E_dot (>= 0)"),
-        Feature("p_casualty", "1", 1.0, "P_c if the aircraft fell now"),
-        Feature("wind_north", "m/s", 5.0, "wind component towards north W_y"),
-        Feature("wind_east", "m/s", 5.0, "wind component towards east W_x"),
-    ]
-    for j in range(1, N_WPT + 1):
-        f += [
-            Feature(f"wpt{j}_dx", "m", 10000.0, f"route waypoint {j}: east offset from ownship"),
-            Feature(f"wpt{j}_dy", "m", 10000.0, f"route waypoint {j}: north offset from ownship"),
-            Feature(f"wpt{j}_p_hazard", "1", 1.0, f"route waypoint {j}: hazard field P_H"),
-            Feature(f"wpt{j}_dist_dest", "m", 10000.0, f"route waypoint {j}: route distance to destination"),
-        ]
-    f += [
-        Feature("dest_bearing", "deg", 180.0, "bearing to destination relative to heading, [-180, 180)"),
-        Feature("dest_dist", "m", 10000.0, "straight distance to destination rho_dest"),
-        Feature("dest_p_hazard", "1", 1.0, "P_H at the destination"),
-    ]
-    for j in range(N_THETA):
-        f.append(Feature(f"ring{j:02d}_p_hazard", "1", 1.0, f"P_H at bearing {j * 360 // N_THETA} deg, R_field away"))
-    f.append(Feature("own_p_hazard", "1", 1.0, "P_H at ownship"))
-    for i in range(n_vertiports):
-        f += [
-            Feature(f"vp{i:02d}_dist", "m", 10000.0, f"vertiport {i}: distance from ownship"),
-            Feature(f"vp{i:02d}_bearing", "deg", 180.0, f"vertiport {i}: bearing relative to heading"),
-            Feature(f"vp{i:02d}_p_hazard", "1", 1.0, f"vertiport {i}: P_H at the vertiport"),
-        ]
-    return f
+from protocol.features import (
+    FEATURES,
+    FIXED_DIM,
+    N_THETA,
+    N_VERTIPORTS,
+    N_WPT,
+    NAMES,
+    OBS_DIM,
+    VP_FEATURES,
+    Feature,
+    feature_table,
+    is_obs_dim,
+)
 
 
 @dataclass(frozen=True, eq=False)
@@ -114,9 +74,6 @@ class ObservationLayout:
         return np.clip(obs / self.scales, -10.0, 10.0).astype(np.float32)
 
 
-FIXED_DIM = 9 + 4 * N_WPT + 3 + N_THETA + 1  # O_t and V_t: 41, the same in every layout
-
-
 def observation_layout(n_vertiports: int = N_VERTIPORTS) -> ObservationLayout:
     """The observation table for a scenario of ``n_vertiports`` vertiports (29: nyc's, the module constants);
     one object per count."""
@@ -128,7 +85,7 @@ def observation_layout(n_vertiports: int = N_VERTIPORTS) -> ObservationLayout:
 
 @lru_cache(maxsize=64)
 def _layout(n: int) -> ObservationLayout:
-    return ObservationLayout(n, tuple(_features(n)))
+    return ObservationLayout(n, feature_table(n))
 
 
 def layout_for_dim(dim: int) -> ObservationLayout:
@@ -139,17 +96,8 @@ def layout_for_dim(dim: int) -> ObservationLayout:
     return observation_layout(n)
 
 
-def is_obs_dim(dim: int) -> bool:
-    """Whether ``dim`` is the observation width of some scenario (41 + 3·V, V ≥ 1)."""
-    n, rest = divmod(int(dim) - FIXED_DIM, VP_FEATURES)
-    return n >= 1 and rest == 0
-
-
-NYC_LAYOUT = observation_layout(N_VERTIPORTS)
-FEATURES: tuple[Feature, ...] = NYC_LAYOUT.features
-NAMES: tuple[str, ...] = NYC_LAYOUT.names
+NYC_LAYOUT = observation_layout(N_VERTIPORTS)  # its features, names and dim are FEATURES, NAMES, OBS_DIM
 INDEX: dict[str, int] = NYC_LAYOUT.index
-OBS_DIM = NYC_LAYOUT.dim
 SCALES = NYC_LAYOUT.scales
 
 # Slices of the three blocks and of the repeated groups, for code that reads tokens (attention agents).
@@ -158,8 +106,6 @@ WPT_SLICE = NYC_LAYOUT.wpt_slice  # the N_WPT waypoint tokens (4 each) inside O_
 DEST_SLICE = NYC_LAYOUT.dest_slice  # V_t, 24
 VP_SLICE = NYC_LAYOUT.vp_slice  # h_t, 87 on nyc (a scenario of V vertiports: 3·V from VP_SLICE.start on)
 
-assert OBS_DIM == 128, OBS_DIM
-
 
 def normalise(obs: np.ndarray) -> np.ndarray:
     """The learning variant of an observation (any leading shape): raw / scale, clipped to [-10, 10]; the
@@ -167,3 +113,10 @@ def normalise(obs: np.ndarray) -> np.ndarray:
     obs = np.asarray(obs)
     scales = SCALES if obs.shape[-1] == OBS_DIM else layout_for_dim(obs.shape[-1]).scales
     return np.clip(obs / scales, -10.0, 10.0).astype(np.float32)
+
+
+__all__ = [
+    "DEST_SLICE", "FEATURES", "FIXED_DIM", "INDEX", "N_THETA", "N_VERTIPORTS", "N_WPT", "NAMES", "NYC_LAYOUT",
+    "OBS_DIM", "OWN_SLICE", "SCALES", "VP_FEATURES", "VP_SLICE", "WPT_SLICE", "Feature", "ObservationLayout",
+    "is_obs_dim", "layout_for_dim", "normalise", "observation_layout",
+]

@@ -2,15 +2,8 @@
 
 from __future__ import annotations
 
-TERMINAL_STATES = (
-    "destination",
-    "alternate_vertiport",
-    "departure_vertiport",
-    "loss_of_control",
-    "no_fly",
-    "out_of_energy",
-    "window_end",
-)
+from protocol.vocabulary import TERMINAL_STATES  # the names are wire vocabulary; the codes below follow their order
+
 DESTINATION, ALTERNATE, DEPARTURE, LOSS_OF_CONTROL, NO_FLY, OUT_OF_ENERGY, WINDOW_END = range(7)
 REACHED_VERTIPORT = (DESTINATION, ALTERNATE, DEPARTURE)
 CODE = {name: i for i, name in enumerate(TERMINAL_STATES)}
