@@ -1,20 +1,23 @@
 """Driving agents in-process: build observation batches from the core, turn agent outputs into actions.
 
-Used by the evaluation harness, the Gym adapter's background traffic and the equivalence tests; the
-agent host does the same from zenoh messages, so both paths give the same actions for the same state.
+Used by the evaluation harness, the Gym adapter's background traffic, the sim server's fallback agents
+(:func:`server_fallback`, passed in by ``aamcm sim``) and the equivalence tests; the agent host does the same
+from zenoh messages, so both paths give the same actions for the same state.
 """
 
 from __future__ import annotations
 
 import weakref
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
 from sim_server.core.actions import UNSET, Reroute
+from sim_server.core.scenario import Scenario
 from sim_server.core.simulation import Simulation
 
-from .agents.base import Agent, AgentOutput, ObservationBatch
+from .agents import make_agent
+from .agents.base import Agent, AgentContext, AgentOutput, ObservationBatch
 
 
 def slot_key(sim: Simulation, s: int) -> str:
@@ -66,6 +69,29 @@ def merge_output(actions: np.ndarray, reroutes: dict[int, Reroute], slots: np.nd
     actions[slots] = a
     for i, r in out.reroutes.items():
         reroutes[int(slots[i])] = r
+
+
+class InProcessAgent:
+    """An agent flying aircraft of a simulation in this process: the sim server's ``FallbackAgent``."""
+
+    def __init__(self, agent: Agent) -> None:
+        self.agent = agent
+
+    def reset(self) -> None:
+        self.agent.reset()
+
+    def on_spawn(self, ids: Sequence[str]) -> None:
+        self.agent.on_spawn(ids)
+
+    def fly(self, sim: Simulation, slots: np.ndarray, actions: np.ndarray, reroutes: dict[int, Reroute]) -> None:
+        """Write the agent's actions for ``slots`` into the sim-wide ``actions`` and its reroutes into ``reroutes``."""
+        merge_output(actions, reroutes, slots, self.agent.act(observation_batch(sim, slots)))
+
+
+def server_fallback(kind: str, scenario: Scenario, task: str) -> InProcessAgent:
+    """The sim server's fallback agent of ``kind[:checkpoint]`` (``sim_server.server.FallbackFactory``);
+    ConfigError for an unknown kind."""
+    return InProcessAgent(make_agent(kind, AgentContext(scenario, task)))
 
 
 def run_local(sim: Simulation, agent: Agent, on_step: Callable[[Simulation], None] | None = None) -> None:

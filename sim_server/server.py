@@ -31,12 +31,12 @@ import sys
 import threading
 import time
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from itertools import compress, repeat
 from operator import attrgetter
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import zenoh
@@ -58,7 +58,7 @@ from protocol.keys import SERVER_HOST_VERBS
 from protocol.zenoh_config import BLOCK, make_config
 from sim_server.control import open_session
 from sim_server.control_verbs import ControlVerbs
-from sim_server.core.actions import UNSET
+from sim_server.core.actions import UNSET, Reroute
 from sim_server.core.errors import ConfigError
 from sim_server.core.kernel import NUMERICS
 from sim_server.core.metrics import flight_records
@@ -70,11 +70,31 @@ from sim_server.episode import build_config, check_schedule, check_seed_day, sce
 from sim_server.frames import FrameBuilder, before_step, core_reroute, frame_states, step_outcome, wire_reroute
 from sim_server.inbound import InboundMessages
 from sim_server.ownership import Ownership
+from sim_server.summary import results_document, terminal_table
 
 log = logging.getLogger(__name__)
 
 MODES = ("lockstep", "fast", "realtime")
 NO_ACTION_FALLBACK = "no_action"
+
+
+class FallbackAgent(Protocol):
+    """An agent the server runs itself for the aircraft that got no action (``--fallback``, a claim's fallback).
+
+    The server knows only this interface; the agents themselves are above it (``agent_client``), and the command
+    line that starts the server passes a :data:`FallbackFactory` in (``aamcm sim``)."""
+
+    def reset(self) -> None: ...
+
+    def on_spawn(self, ids: Sequence[str]) -> None: ...
+
+    def fly(self, sim: Simulation, slots: np.ndarray, actions: np.ndarray, reroutes: dict[int, Reroute]) -> None:
+        """Write the actions for ``slots`` into the sim-wide ``actions`` and their reroutes into ``reroutes``."""
+        ...
+
+
+FallbackFactory = Callable[[str, Scenario, str], FallbackAgent]
+"""``(kind, scenario, task) -> agent``; raises ConfigError for a kind it does not know."""
 
 
 @dataclass
@@ -169,7 +189,8 @@ class _Recorder:
 class SimServer(InboundMessages, ControlVerbs):
     """The zenoh shell around one :class:`Simulation`. ``run()`` blocks until stopped; returns 0."""
 
-    def __init__(self, opts: ServerOptions, *, out: Callable[[str], None] | None = None) -> None:
+    def __init__(self, opts: ServerOptions, *, out: Callable[[str], None] | None = None,
+                 fallback_agents: FallbackFactory | None = None) -> None:
         opts.check()
         opts.scenario = scenario_ref(opts.scenario)
         self.opts = opts
@@ -191,7 +212,8 @@ class SimServer(InboundMessages, ControlVerbs):
         self.inbox: queue.SimpleQueue = queue.SimpleQueue()
         self.paused = opts.start_paused
         self._stop = False
-        self._fallback_agents: dict[str, Any] = {}
+        self._make_fallback = fallback_agents  # None: this server runs no agents (only no_action)
+        self._fallback_agents: dict[str, FallbackAgent] = {}
         self._step_requests: list[list] = []  # [steps left, query]
         self._held_queries: list = []  # pause requests answered once the open step is done
         self._subscribes: dict[str, str] = {}  # host -> "frame" | "states"
@@ -271,15 +293,16 @@ class SimServer(InboundMessages, ControlVerbs):
         self._spawn_events(self.sim.active_slots)
         self._publish_clock()
 
-    def fallback_agent(self, kind: str):
+    def fallback_agent(self, kind: str) -> FallbackAgent | None:
         """The server's own agent of ``kind`` (None for ``no_action``), created on first use."""
         if kind == NO_ACTION_FALLBACK:
             return None
         a = self._fallback_agents.get(kind)
         if a is None:
-            from agent_client.agents import AgentContext, make_agent
-
-            a = make_agent(kind, AgentContext(self.scenario, self.sim.config.task))
+            if self._make_fallback is None:
+                raise ConfigError(f"fallback {kind!r}: this server was started without agents; only "
+                                  f"{NO_ACTION_FALLBACK} is available")
+            a = self._make_fallback(kind, self.scenario, self.sim.config.task)
             a.reset()
             a.on_spawn([self.sim.acids[s] for s in self.sim.active_slots.tolist()])
             self._fallback_agents[kind] = a
@@ -635,12 +658,9 @@ class SimServer(InboundMessages, ControlVerbs):
         if missing.any():
             need = self._fallback_rows(missing)
             if need:
-                from agent_client.local import merge_output, observation_batch
-
                 for fb, s_arr in need.items():
-                    agent = self.fallback_agent(fb)
-                    own: dict[int, Any] = {}
-                    merge_output(actions, own, s_arr, agent.act(observation_batch(sim, s_arr)))
+                    own: dict[int, Reroute] = {}
+                    self.fallback_agent(fb).fly(sim, s_arr, actions, own)
                     for slot, r in own.items():
                         # apply the recorded (wire) form, so that a re-simulation from `applied` is exact
                         w = wire[sim.acids[slot]] = wire_reroute(self.scenario, r)
@@ -878,8 +898,6 @@ class SimServer(InboundMessages, ControlVerbs):
 
     # ================================================================== end of an episode
     def results(self, *, complete: bool) -> dict[str, Any]:
-        from agent_client.evaluation.summary import results_document
-
         records = flight_records(self.sim)
         for r in records:
             r["day"] = self.day
@@ -893,8 +911,6 @@ class SimServer(InboundMessages, ControlVerbs):
                    "config": self.sim.config.to_dict()})
 
     def summary(self, doc: dict[str, Any]) -> str:
-        from agent_client.evaluation.summary import terminal_table
-
         c = self.counters
         lines = [terminal_table(doc), "",
                  f"steps {self.sim.k} (t = {self.sim.t:.0f} s), flights {len(self.sim.log)}, "

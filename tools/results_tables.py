@@ -45,8 +45,8 @@ def _day_columns(counts: list[list[int]], states: list[str]) -> tuple[np.ndarray
 def paired(doc_a: dict, a: str, doc_b: dict, b: str) -> tuple[dict, dict]:
     """Paired differences a − b (reached, loss of control) of two agents flown on the same days, possibly in
     two runs of the same block, from their per-day terminal counts (same bootstrap as ``aamcm eval``)."""
-    from agent_client.evaluation.summary import bootstrap_difference
     from sim_server.core.terminal import TERMINAL_STATES
+    from sim_server.summary import bootstrap_difference
 
     states = list(TERMINAL_STATES)
     da, ra, la = _day_columns(doc_a["per_day_terminal_counts"][a], states)

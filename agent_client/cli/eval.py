@@ -86,10 +86,10 @@ def split_agents(text: str) -> list[str]:
 def parse_args(args: argparse.Namespace) -> dict[str, Any]:
     """Check every argument; a bad one raises ValueError with a one-line reason (exit status 2)."""
     from agent_client.agents import AgentContext, available, make_agent, parse_kind
-    from agent_client.evaluation.summary import ground_risk_block
     from plugins.ground_risk import population_summary
     from sim_server.core.scenario import load_scenario
     from sim_server.episode import build_config, parse_energy
+    from sim_server.summary import ground_risk_block
 
     task = str(args.task).upper()
     if task not in TASKS:
@@ -261,8 +261,8 @@ def evaluate(opts: dict[str, Any], show_progress: bool = True, figures: bool = T
     """Run the evaluation described by ``opts`` (see :func:`parse_args`) and write its files."""
     from agent_client.agents import parse_kind
     from agent_client.evaluation.report import results_csv, results_markdown
-    from agent_client.evaluation.summary import COLUMN_KEYS, bootstrap_difference, results_document
     from sim_server.core.terminal import REACHED_VERTIPORT, TERMINAL_STATES
+    from sim_server.summary import COLUMN_KEYS, bootstrap_difference, results_document
 
     t0 = time.perf_counter()
     out: Path = opts["out"]
@@ -336,7 +336,7 @@ def evaluate(opts: dict[str, Any], show_progress: bool = True, figures: bool = T
 
 
 def run(args: argparse.Namespace) -> int:
-    from agent_client.evaluation.summary import terminal_table
+    from sim_server.summary import terminal_table
 
     opts = parse_args(args)
     doc = evaluate(opts, show_progress=not args.no_progress, figures=not args.no_figures)

@@ -174,7 +174,7 @@ def track_map(scenario, hazards: Sequence[dict[str, Any]], tracks: dict[str, lis
 def ground_risk_figure(doc: dict[str, Any], path: str | Path) -> Path | None:
     """The ground-risk figure of ``doc`` written to ``path`` (PNG), or None (nothing written) when the document
     did not model ground risk. A figure that is None for an agent is drawn as a dash, never as 0."""
-    from .summary import DASH, population_note, window_label
+    from sim_server.summary import DASH, population_note, window_label
 
     gr = doc.get("ground_risk") or {}
     if not gr.get("modelled"):

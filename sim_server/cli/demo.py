@@ -51,21 +51,21 @@ def run(args: argparse.Namespace) -> int:
 def _check_population(args: argparse.Namespace) -> dict:
     """The results' ``ground_risk`` block; refuses here, in one line, a T5 scenario that no population covers
     (unless --zero-population)."""
-    from agent_client.evaluation.summary import ground_risk_block
     from plugins.ground_risk import population_summary
     from sim_server.core.scenario import load_scenario
     from sim_server.episode import build_config
+    from sim_server.summary import ground_risk_block
 
     cfg = build_config(args.task, scenario=args.scenario, zero_population=args.zero_population)
     return ground_risk_block(args.task, cfg.to_dict(), population_summary(cfg, load_scenario(args.scenario)))
 
 
 def _over_zenoh(args: argparse.Namespace, out: Path) -> int:
-    from agent_client.evaluation.summary import terminal_table
     from sim_server.launch import endpoint, free_port, start_agent, start_sim, stop
     from sim_server.recording.live import start_recorder
     from sim_server.recording.reader import read_recording
     from sim_server.recording.report import build_report
+    from sim_server.summary import terminal_table
 
     results, flights, session = out / "results.json", out / "flights.json", out / "session.mcap"
     for f in (results, flights, session):
@@ -114,12 +114,12 @@ def _over_zenoh(args: argparse.Namespace, out: Path) -> int:
 
 def _inprocess(args: argparse.Namespace, kind: str, out: Path) -> int:
     from agent_client.agents import AgentContext, make_agent
-    from agent_client.evaluation.summary import results_document, terminal_table
     from agent_client.local import run_local
     from sim_server.core.metrics import flight_records
     from sim_server.core.scenario import load_scenario
     from sim_server.core.simulation import EpisodeSpec, Simulation
     from sim_server.episode import build_config
+    from sim_server.summary import results_document, terminal_table
 
     scenario = load_scenario(args.scenario)
     cfg = build_config(args.task, scenario=args.scenario, zero_population=args.zero_population)

@@ -23,9 +23,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from agent_client.evaluation.summary import terminal_table
     from sim_server.recording.reader import read_recording
     from sim_server.recording.report import build_report
+    from sim_server.summary import terminal_table
 
     rec = read_recording(args.file)
     if not rec.complete:

@@ -71,6 +71,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     import zenoh
 
+    from agent_client.local import server_fallback
     from sim_server.server import ServerOptions, SimServer
 
     listen, connect = endpoints(args.listen), endpoints(args.connect)
@@ -93,7 +94,7 @@ def run(args: argparse.Namespace) -> int:
         exit_at_end=args.exit_at_end, results=args.results, flights=args.flights, start_paused=args.start_paused,
         wait_hosts=args.wait_hosts, wait_hosts_timeout=args.wait_hosts_timeout, per_aircraft=args.per_aircraft,
         record=args.record, health_file=args.health_file, zero_population=args.zero_population)
-    server = SimServer(opts)
+    server = SimServer(opts, fallback_agents=server_fallback)  # the command line wires the agents in
     try:
         return server.run()
     except zenoh.ZError as e:

@@ -26,6 +26,13 @@ from pathlib import Path
 from typing import Any
 
 from sim_server.core.terminal import TERMINAL_COLOURS, TERMINAL_STATES
+from sim_server.summary import (
+    ground_risk_block,
+    ground_risk_rows,
+    ground_risk_sentence,
+    results_document,
+    terminal_table,
+)
 
 from .flights import Episode, episodes, hazards_of, scenario_of
 from .reader import Recording
@@ -50,8 +57,6 @@ def flight_groups(eps: list[Episode], by: str = "kind") -> tuple[dict[str, list[
 def build_report(rec: Recording, out: str | Path, *, by: str = "kind", n_boot: int = 1000,
                  figures: bool = True) -> dict[str, Any]:
     """Write results.json, results.md and the figures of ``rec`` under ``out``; return the document."""
-    from agent_client.evaluation.summary import ground_risk_block, results_document
-
     if by not in ("kind", "host"):
         raise ValueError(f"--by must be kind or host, not {by!r}")
     out = Path(out)
@@ -131,9 +136,6 @@ def _extra(rec: Recording, eps: list[Episode], groups: dict, airborne: int, by: 
 
 
 def markdown(doc: dict[str, Any], figures: list[str]) -> str:
-    from agent_client.evaluation.report import ground_risk_rows, ground_risk_sentence
-    from agent_client.evaluation.summary import terminal_table
-
     ex = doc
     lines = [f"# aamcm report: {Path(str(ex.get('source', ''))).name}", ""]
     recinfo = ex.get("recording", {})

@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 from agent_client.cli.eval import chunk_days, evaluate, parse_args, run_chunk, split_agents
-from agent_client.evaluation.summary import bootstrap_difference, bootstrap_interval
 from sim_server.core.terminal import TERMINAL_STATES
+from sim_server.summary import bootstrap_difference, bootstrap_interval
 
 ROOT = Path(__file__).resolve().parents[2]
 

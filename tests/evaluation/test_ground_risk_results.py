@@ -15,8 +15,8 @@ import pytest
 
 from agent_client.cli.eval import evaluate, parse_args
 from agent_client.evaluation.report import results_markdown
-from agent_client.evaluation.summary import results_document, summarize_columns, terminal_table
 from sim_server.core.terminal import CODE
+from sim_server.summary import results_document, summarize_columns, terminal_table
 from tests.plugins.test_land_and_population_choice import write_city
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import pytest
 
+from agent_client.local import server_fallback
 from protocol import ControlRequest, encode
 from protocol import keys as K
 from sim_server.recording import read_recording
@@ -79,7 +80,7 @@ def _run_server(path, fallback: str, stack: dict[int, str], seed: int):
     opts = server.ServerOptions(sim_id="rs", mode="fast", task="T3", seed=seed, window_h=0.25, fleet=20,
                                 record=str(path), fallback=fallback, exit_at_end=True, summary=False,
                                 per_aircraft=False)
-    srv = server.SimServer(opts, out=lambda s: None)
+    srv = server.SimServer(opts, out=lambda s: None, fallback_agents=server_fallback)  # as `aamcm sim` wires it
     orig = srv._apply_and_step
 
     def apply_and_step():  # a stack command arriving while step k is open (after its frame)

@@ -1,5 +1,10 @@
-"""Summaries of flight records: per-agent terminal-state fractions with bootstrapped ±2σ (the results.json
-document, docs/ground_risk.md "What the results report" for its ground-risk fields).
+"""The results document (docs/evaluation.md#the-results-document) and its text: summaries of flight records,
+per-agent terminal-state fractions with bootstrapped ±2σ (docs/ground_risk.md "What the results report" for
+its ground-risk fields), the terminal-state table and the ground-risk rows.
+
+Pure functions of flight records and documents, in the shell so that everything above it shares them: the
+sim server's results and summary, the recording's report, the command line and the evaluation
+(:mod:`agent_client.evaluation`, which adds its own CSV and Markdown tables).
 
 The unit of resampling is the traffic day when there are several (flights of one day are not
 independent: they share the hazard and the wind), the flight otherwise.
@@ -269,3 +274,50 @@ def terminal_table(doc: dict[str, Any]) -> str:
     if note:
         lines.append(note)
     return "\n".join(lines)
+
+
+def ground_risk_sentence(doc: dict[str, Any]) -> str:
+    """What the P_c rows mean in this document: not modelled, or over which population."""
+    gr = doc.get("ground_risk") or {}
+    if not gr.get("modelled", True):
+        return (f"Ground risk is not modelled in {doc['task']} (no ground-risk plugin): every P_c figure is "
+                f"shown as {DASH}, not 0.")
+    where = gr.get("description") or "the configured population"
+    text = (f"Ground risk over {where}. P_c figures are over the flights that came down (out of energy, loss "
+            "of control); an expected casualty event is Σ P_c of those falls (P_c: probability of at least one "
+            f"casualty on the ground), per {window_label(doc)} and per flight-hour of all flights. Landed flights' "
+            "P_c is "
+            "what it would have been if they had fallen there.")
+    note = population_note(doc)
+    return f"**{note}**\n\n{text}" if note else text
+
+
+def ground_risk_rows(doc: dict[str, Any]) -> list[str]:
+    """The ground-risk rows of the results table (a dash where not modelled)."""
+    agents = list(doc["agents"])
+
+    def row(name: str, get) -> str:
+        return f"| {name} | " + " | ".join(get(doc["agents"][a]) for a in agents) + " |"
+
+    def falls(a: dict[str, Any]) -> dict[str, Any]:
+        return a.get("falls") or {}
+
+    def state(a: dict[str, Any], name: str) -> dict[str, Any]:
+        return (falls(a).get("by_state") or {}).get(name) or {}
+
+    landed = "p_casualty_if_it_had_fallen_here"
+    return [
+        row("falls (out of energy + loss of control)", lambda a: f"{100 * falls(a).get('fraction', 0.0):.1f} % "
+            f"({falls(a).get('count', 0)})"),
+        row("P_c per fall, mean / max", lambda a: f"{fmt(a['p_casualty']['mean'], '.3f')} / "
+            f"{fmt(a['p_casualty']['max'], '.3f')}"),
+        row(f"expected casualty events / {window_label(doc)} (Σ P_c of falls)",
+            lambda a: fmt(falls(a).get("expected_casualty_events_per_window"), ".2f")),
+        row("… of which loss of control / out of energy", lambda a: (
+            f"{fmt(state(a, 'loss_of_control').get('expected_casualty_events_per_window'), '.2f')} / "
+            f"{fmt(state(a, 'out_of_energy').get('expected_casualty_events_per_window'), '.2f')}")),
+        row("expected casualty events / flight-hour", lambda a: fmt(
+            falls(a).get("expected_casualty_events_per_flight_hour"), ".4f")),
+        row("landed flights: P_c if it had fallen there, mean", lambda a: fmt(
+            (a.get("landed") or {}).get(landed, {}).get("mean"), ".3f")),
+    ]
