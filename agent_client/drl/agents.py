@@ -28,6 +28,7 @@ from sim_server.core.errors import ConfigError
 from sim_server.core.features import normalise
 
 from ..agents.base import Agent, AgentContext, AgentOutput, ObservationBatch
+from .checkpoints import checkpoint_days
 
 log = logging.getLogger(__name__)
 
@@ -118,8 +119,6 @@ class PolicyAgent(Agent):
                 raise ConfigError(f"{checkpoint} holds a {ckpt.get('algo')!r} policy, not {self.algo!r}")
             policy = policy_from_checkpoint(ckpt, self.device)
             self.info = {k: ckpt.get(k) for k in ("task", "iteration", "eval_score")}
-            from .train import checkpoint_days
-
             self.trained_on = checkpoint_days(ckpt)  # DayRanges; aamcm eval refuses overlapping days
             if ckpt.get("task") and ckpt["task"] != context.task:
                 log.info("%s: checkpoint trained on %s, flying %s", self.kind, ckpt["task"], context.task)

@@ -560,17 +560,6 @@ def is_finished(run_dir: str | Path) -> bool:
     return True
 
 
-def checkpoint_days(ckpt: dict[str, Any]) -> list[DayRange]:
-    """The traffic days a checkpoint's policy was trained and selected on (training and validation streams).
-    Checkpoints written before the day streams trained on days 0..train_days-1 and validated on the days after."""
-    prov = ckpt.get("provenance") or {}
-    if "training_days" in prov:
-        return [DayRange.from_dict(prov["training_days"]), DayRange.from_dict(prov["validation_days"])]
-    ta = ckpt.get("train_args") or {}
-    seed, n, e = int(ta.get("seed", 0)), int(ta.get("train_days", 40)), int(ta.get("eval_days", 10))
-    return [DayRange(seed, 0, n), DayRange(seed, n, n + e)]
-
-
 def _transfer_weights(out: Path, prev: str, device: str) -> tuple[dict[str, Any] | None, dict[str, Any] | None]:
     """The weights a task starts from: the best checkpoint of the task before (its last one if none)."""
     best = out / prev / "best.pt"

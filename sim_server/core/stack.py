@@ -237,15 +237,14 @@ def _dt(sim, args):
 
 
 def _reset(sim, args):
-    from .simulation import EpisodeSpec
-
     e = sim.episodes[0]
     seed = _num(args[0], "seed") if args else e.seed
     day = _num(args[1], "day") if len(args) > 1 else e.day
     if seed < 0 or day < 0 or seed != int(seed) or day != int(day):
         raise StackError(f"RESET: seed and day must be non-negative integers, got {seed:g}, {day:g}")
     seed, day = int(seed), int(day)
-    sim.reset([EpisodeSpec(seed, day)] + list(sim.episodes[1:]))
+    # the same EpisodeSpec with a new seed and day (replace: the stack does not import the simulation)
+    sim.reset([dataclasses.replace(e, seed=seed, day=day)] + list(sim.episodes[1:]))
     return f"reset: seed {seed}, day {day}"
 
 

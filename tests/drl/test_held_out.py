@@ -10,7 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from agent_client.drl.train import checkpoint_days, load_checkpoint_file
+from agent_client.drl.checkpoints import checkpoint_days
+from agent_client.drl.train import load_checkpoint_file
 from sim_server.cli import main
 from sim_server.core.days import TRAINING_START, VALIDATION_START, DayRange, evaluation_days, training_days
 from tests.drl.drlkit import TINY_NET

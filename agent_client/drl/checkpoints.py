@@ -1,0 +1,23 @@
+"""What a training checkpoint says about its policy's data: the traffic days it was trained and selected on.
+
+Its own module because both sides need it: :mod:`agent_client.drl.train` writes the provenance into the
+checkpoints and the agents (:mod:`agent_client.drl.agents`) read it back, so that ``aamcm eval`` can refuse to
+evaluate a policy on days it has seen.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from sim_server.core.days import DayRange
+
+
+def checkpoint_days(ckpt: dict[str, Any]) -> list[DayRange]:
+    """The traffic days a checkpoint's policy was trained and selected on (training and validation streams).
+    Checkpoints written before the day streams trained on days 0..train_days-1 and validated on the days after."""
+    prov = ckpt.get("provenance") or {}
+    if "training_days" in prov:
+        return [DayRange.from_dict(prov["training_days"]), DayRange.from_dict(prov["validation_days"])]
+    ta = ckpt.get("train_args") or {}
+    seed, n, e = int(ta.get("seed", 0)), int(ta.get("train_days", 40)), int(ta.get("eval_days", 10))
+    return [DayRange(seed, 0, n), DayRange(seed, n, n + e)]
