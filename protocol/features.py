@@ -83,5 +83,5 @@ def is_obs_dim(dim: int) -> bool:
 FEATURES: tuple[Feature, ...] = feature_table(N_VERTIPORTS)
 NAMES: tuple[str, ...] = tuple(x.name for x in FEATURES)
 OBS_DIM = len(FEATURES)
-if OBS_DIM != 128:  # the width every shipped policy and the wire's default shape assume
-    raise AssertionError(f"the nyc observation must have 128 features, the table gives {OBS_DIM}")
+if OBS_DIM != 128:  # the width every shipped policy and the wire's default shape assume (checked under -O too)
+    raise ImportError(f"protocol.features: the nyc table has {OBS_DIM} features, not 128")

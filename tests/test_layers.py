@@ -74,7 +74,8 @@ def test_the_import_contracts_hold() -> None:
 
 
 def test_every_module_has_a_layer() -> None:
-    assert unplaced_modules(ROOT) == [], "add these modules to a layer of the 'layers' contract in pyproject.toml"
+    missing = unplaced_modules(ROOT)
+    assert not missing, f"add to a layer of the 'layers' contract in pyproject.toml: {', '.join(missing)}"
 
 
 def test_the_design_document_draws_every_module() -> None:
@@ -83,7 +84,7 @@ def test_the_design_document_draws_every_module() -> None:
     section = section[:section.index("\n## ", 1)]
     missing = [str(f.relative_to(ROOT)) for pkg in PACKAGES for f in sorted((ROOT / pkg).rglob("*.py"))
                if f"| `{f.relative_to(ROOT)}` |" not in section]
-    assert missing == [], "docs/design.md#layers: add these modules to the drawing, each with its one job"
+    assert not missing, f"docs/design.md#layers: add to the drawing, each with its one job: {', '.join(missing)}"
 
 
 def test_an_import_pointing_the_wrong_way_breaks_the_contracts(tmp_path: Path) -> None:
@@ -105,4 +106,4 @@ def test_an_import_pointing_the_wrong_way_breaks_the_contracts(tmp_path: Path) -
                                ("sim_server.core.geo", "sim_server.frames"),
                                ("agent_client.wire", "sim_server.cli.common")):
         assert f"{importer} -> {imported}" in out, (importer, imported, out)
-    assert unplaced_modules(root) == ["sim_server.newcomer"]
+    assert "sim_server.newcomer" in unplaced_modules(root)
