@@ -422,7 +422,7 @@ def check_keys() -> list[Result]:
     def bad_ids() -> str:
         for bad in ("a/b", "a*", "**", "$x", "a?b", "a#b", "", "a b"):
             try:
-                keys.state(SIM, bad)
+                k.state(bad)
             except ValueError:
                 continue
             raise AssertionError(f"id {bad!r} accepted")
@@ -515,7 +515,7 @@ def check_live(sim: str, connect: list[str], seconds: float = 5.0, zenoh_config:
     errors = ErrorCounter(throttle=False)
     examples: dict[str, str] = {}
     cfg = make_config(mode="client" if zenoh_config is None else None, connect=connect, config_file=zenoh_config)
-    for key, payload in collect(cfg, keys.everything(sim), seconds):
+    for key, payload in collect(cfg, keys.Keys(sim).everything(), seconds):
         try:
             p = keys.parse(key)
             if not keys.KEY_MESSAGE_KINDS[p.kind]:
@@ -532,7 +532,7 @@ def check_live(sim: str, connect: list[str], seconds: float = 5.0, zenoh_config:
     for reason, n in sorted(errors.snapshot().items()):
         res.append(Result(f"live rejected {reason}", False, f"{n}x, e.g. {examples.get(reason, '')}"))
     if not kinds and not errors.total:
-        res.append(Result("live traffic", False, f"nothing arrived on {keys.everything(sim)} in {seconds} s"))
+        res.append(Result("live traffic", False, f"nothing arrived on {keys.Keys(sim).everything()} in {seconds} s"))
     return res
 
 

@@ -1,4 +1,4 @@
-"""Key expressions of the aamcm wire: builders for every key of one sim, and a parser.
+"""Key expressions of the aamcm wire: :class:`Keys` builds every key of one sim, :func:`parse` splits one.
 
 The key space: docs/protocol.md#1-key-expressions.
 
@@ -39,7 +39,6 @@ from typing import NamedTuple
 PREFIX = "aamcm"
 """Default key prefix."""
 
-ID_MAX_LEN = 64
 ID_PATTERN = r"[A-Za-z0-9_.\-]{1,64}"
 _ID_RE = re.compile(ID_PATTERN)
 _PREFIX_RE = re.compile(rf"{ID_PATTERN}(?:/{ID_PATTERN})*")
@@ -134,243 +133,130 @@ def check_prefix(prefix: str) -> str:
     return prefix
 
 
-def _base(sim: str, prefix: str) -> str:
-    if prefix != PREFIX:
-        check_prefix(prefix)
-    return f"{prefix}/{check_id(sim, 'sim id')}"
-
-
-def _host(sim: str, host: str, prefix: str) -> str:
-    return f"{_base(sim, prefix)}/host/{check_id(host, 'host id')}"
-
-
-def state(sim: str, acid: str, *, prefix: str = PREFIX) -> str:
-    """``<p>/<sim>/ac/<acid>/state``: one aircraft's OwnshipState."""
-    return f"{_base(sim, prefix)}/ac/{check_id(acid, 'aircraft id')}/state"
-
-
-def action(sim: str, host: str, acid: str, *, prefix: str = PREFIX) -> str:
-    """``<p>/<sim>/host/<host>/ac/<acid>/action``: one aircraft's Action from agent host ``host``."""
-    return f"{_host(sim, host, prefix)}/ac/{check_id(acid, 'aircraft id')}/action"
-
-
-def frame(sim: str, *, prefix: str = PREFIX) -> str:
-    """``<p>/<sim>/frame``: the batched states (Frame) of one step."""
-    return f"{_base(sim, prefix)}/frame"
-
-
-def actions(sim: str, host: str, *, prefix: str = PREFIX) -> str:
-    """``<p>/<sim>/host/<host>/actions``: one agent host's ActionBatch."""
-    return f"{_host(sim, host, prefix)}/actions"
-
-
-def events(sim: str, *, prefix: str = PREFIX) -> str:
-    """``<p>/<sim>/events``: the server's Event messages."""
-    return f"{_base(sim, prefix)}/events"
-
-
-def clock(sim: str, *, prefix: str = PREFIX) -> str:
-    """``<p>/<sim>/clock``: Clock messages."""
-    return f"{_base(sim, prefix)}/clock"
-
-
-def applied(sim: str, *, prefix: str = PREFIX) -> str:
-    """``<p>/<sim>/applied``: the ActionBatch (host ``server``) the server applied at each step."""
-    return f"{_base(sim, prefix)}/applied"
-
-
-def outcome(sim: str, *, prefix: str = PREFIX) -> str:
-    """``<p>/<sim>/outcome``: the Outcome of each step (rewards, reward terms, terminal states)."""
-    return f"{_base(sim, prefix)}/outcome"
-
-
-def errors(sim: str, *, prefix: str = PREFIX) -> str:
-    """``<p>/<sim>/errors``: the server's ErrorReport messages."""
-    return f"{_base(sim, prefix)}/errors"
-
-
-def host_events(sim: str, host: str, *, prefix: str = PREFIX) -> str:
-    """``<p>/<sim>/host/<host>/events``: Event messages of agent host ``host`` (``agent_switch``)."""
-    return f"{_host(sim, host, prefix)}/events"
-
-
-def host_errors(sim: str, host: str, *, prefix: str = PREFIX) -> str:
-    """``<p>/<sim>/host/<host>/errors``: ErrorReport messages of agent host ``host``."""
-    return f"{_host(sim, host, prefix)}/errors"
-
-
-def ctl(sim: str, verb: str, *, prefix: str = PREFIX) -> str:
-    """``<p>/<sim>/ctl/<verb>``: the server's control queryable for ``verb`` (one of VERBS)."""
-    if verb not in VERBS:
-        hint = f" (a host verb: use host_ctl(sim, host, {verb!r}))" if verb in HOST_VERBS else ""
-        raise ValueError(f"unknown control verb {verb!r}; expected one of {', '.join(VERBS)}{hint}")
-    return f"{_base(sim, prefix)}/ctl/{verb}"
-
-
-def host_ctl(sim: str, host: str, verb: str, *, prefix: str = PREFIX) -> str:
-    """``<p>/<sim>/host/<host>/ctl/<verb>``: a request in the name of host ``host`` (one of HOST_VERBS)."""
-    if verb not in HOST_VERBS:
-        raise ValueError(f"unknown host control verb {verb!r}; expected one of {', '.join(HOST_VERBS)}")
-    return f"{_host(sim, host, prefix)}/ctl/{verb}"
-
-
-def swap(sim: str, host: str, *, prefix: str = PREFIX) -> str:
-    """``<p>/<sim>/host/<host>/ctl/swap``: tell agent host ``host`` to switch its agent kind."""
-    return host_ctl(sim, host, "swap", prefix=prefix)
-
-
-def claim(sim: str, host: str, *, prefix: str = PREFIX) -> str:
-    """``<p>/<sim>/host/<host>/ctl/claim``: host ``host`` claims aircraft (answered by the server)."""
-    return host_ctl(sim, host, "claim", prefix=prefix)
-
-
-def release(sim: str, host: str, *, prefix: str = PREFIX) -> str:
-    """``<p>/<sim>/host/<host>/ctl/release``: host ``host`` releases aircraft (answered by the server)."""
-    return host_ctl(sim, host, "release", prefix=prefix)
-
-
-def host_token(sim: str, host: str, *, prefix: str = PREFIX) -> str:
-    """``<p>/<sim>/host/<host>/alive``: liveliness token an agent host declares while it runs."""
-    return f"{_host(sim, host, prefix)}/alive"
-
-
-def server_token(sim: str, *, prefix: str = PREFIX) -> str:
-    """``<p>/<sim>/server``: liveliness token the sim server declares while it runs."""
-    return f"{_base(sim, prefix)}/server"
-
-
-# ---- wildcards (for subscribers, queryables and liveliness queries; never for publishing) ----
-
-
-def all_states(sim: str, *, prefix: str = PREFIX) -> str:
-    """``<p>/<sim>/ac/*/state``: every aircraft's state."""
-    return f"{_base(sim, prefix)}/ac/*/state"
-
-
-def all_actions(sim: str, *, prefix: str = PREFIX) -> str:
-    """``<p>/<sim>/host/*/ac/*/action``: every per-aircraft action of every host."""
-    return f"{_base(sim, prefix)}/host/*/ac/*/action"
-
-
-def all_action_batches(sim: str, *, prefix: str = PREFIX) -> str:
-    """``<p>/<sim>/host/*/actions``: every host's action batches."""
-    return f"{_base(sim, prefix)}/host/*/actions"
-
-
-def all_host_events(sim: str, *, prefix: str = PREFIX) -> str:
-    """``<p>/<sim>/host/*/events``: every host's events."""
-    return f"{_base(sim, prefix)}/host/*/events"
-
-
-def all_ctl(sim: str, *, prefix: str = PREFIX) -> str:
-    """``<p>/<sim>/ctl/*``: every server control verb (one queryable can serve them all)."""
-    return f"{_base(sim, prefix)}/ctl/*"
-
-
-def all_host_ctl(sim: str, verb: str, *, prefix: str = PREFIX) -> str:
-    """``<p>/<sim>/host/*/ctl/<verb>``: one host verb for every host (the server's claim / release queryables)."""
-    if verb not in HOST_VERBS:
-        raise ValueError(f"unknown host control verb {verb!r}; expected one of {', '.join(HOST_VERBS)}")
-    return f"{_base(sim, prefix)}/host/*/ctl/{verb}"
-
-
-def all_hosts(sim: str, *, prefix: str = PREFIX) -> str:
-    """``<p>/<sim>/host/*/alive``: every agent host's liveliness token."""
-    return f"{_base(sim, prefix)}/host/*/alive"
-
-
-def everything(sim: str, *, prefix: str = PREFIX) -> str:
-    """``<p>/<sim>/**``: the sim's whole key space (what a recorder subscribes to)."""
-    return f"{_base(sim, prefix)}/**"
-
-
 class Keys:
-    """Every key of one sim, bound to its id and prefix: ``Keys("s1").state("AC001")``."""
+    """Every key of one sim, bound to its id and prefix: ``Keys("s1").state("AC001")``. The one place the
+    key layout of the module doc is written; ids are checked as the keys are built (ValueError)."""
 
-    __slots__ = ("sim", "prefix")
+    __slots__ = ("sim", "prefix", "base")
 
     def __init__(self, sim: str, *, prefix: str = PREFIX) -> None:
-        _base(sim, prefix)
-        self.sim = sim
+        if prefix != PREFIX:
+            check_prefix(prefix)
+        self.sim = check_id(sim, "sim id")
         self.prefix = prefix
+        self.base = f"{prefix}/{sim}"  # <p>/<sim>: the head of every key of this sim
+
+    def _host(self, host: str) -> str:
+        return f"{self.base}/host/{check_id(host, 'host id')}"
 
     def state(self, acid: str) -> str:
-        return state(self.sim, acid, prefix=self.prefix)
+        """``<p>/<sim>/ac/<acid>/state``: one aircraft's OwnshipState."""
+        return f"{self.base}/ac/{check_id(acid, 'aircraft id')}/state"
 
     def action(self, host: str, acid: str) -> str:
-        return action(self.sim, host, acid, prefix=self.prefix)
+        """``<p>/<sim>/host/<host>/ac/<acid>/action``: one aircraft's Action from agent host ``host``."""
+        return f"{self._host(host)}/ac/{check_id(acid, 'aircraft id')}/action"
 
     def frame(self) -> str:
-        return frame(self.sim, prefix=self.prefix)
+        """``<p>/<sim>/frame``: the batched states (Frame) of one step."""
+        return f"{self.base}/frame"
 
     def actions(self, host: str) -> str:
-        return actions(self.sim, host, prefix=self.prefix)
+        """``<p>/<sim>/host/<host>/actions``: one agent host's ActionBatch."""
+        return f"{self._host(host)}/actions"
 
     def events(self) -> str:
-        return events(self.sim, prefix=self.prefix)
+        """``<p>/<sim>/events``: the server's Event messages."""
+        return f"{self.base}/events"
 
     def clock(self) -> str:
-        return clock(self.sim, prefix=self.prefix)
+        """``<p>/<sim>/clock``: Clock messages."""
+        return f"{self.base}/clock"
 
     def applied(self) -> str:
-        return applied(self.sim, prefix=self.prefix)
+        """``<p>/<sim>/applied``: the ActionBatch (host ``server``) the server applied at each step."""
+        return f"{self.base}/applied"
 
     def outcome(self) -> str:
-        return outcome(self.sim, prefix=self.prefix)
+        """``<p>/<sim>/outcome``: the Outcome of each step (rewards, reward terms, terminal states)."""
+        return f"{self.base}/outcome"
 
     def errors(self) -> str:
-        return errors(self.sim, prefix=self.prefix)
+        """``<p>/<sim>/errors``: the server's ErrorReport messages."""
+        return f"{self.base}/errors"
 
     def host_events(self, host: str) -> str:
-        return host_events(self.sim, host, prefix=self.prefix)
+        """``<p>/<sim>/host/<host>/events``: Event messages of agent host ``host`` (``agent_switch``)."""
+        return f"{self._host(host)}/events"
 
     def host_errors(self, host: str) -> str:
-        return host_errors(self.sim, host, prefix=self.prefix)
+        """``<p>/<sim>/host/<host>/errors``: ErrorReport messages of agent host ``host``."""
+        return f"{self._host(host)}/errors"
 
     def ctl(self, verb: str) -> str:
-        return ctl(self.sim, verb, prefix=self.prefix)
+        """``<p>/<sim>/ctl/<verb>``: the server's control queryable for ``verb`` (one of VERBS)."""
+        if verb not in VERBS:
+            hint = f" (a host verb: use host_ctl(host, {verb!r}))" if verb in HOST_VERBS else ""
+            raise ValueError(f"unknown control verb {verb!r}; expected one of {', '.join(VERBS)}{hint}")
+        return f"{self.base}/ctl/{verb}"
 
     def host_ctl(self, host: str, verb: str) -> str:
-        return host_ctl(self.sim, host, verb, prefix=self.prefix)
+        """``<p>/<sim>/host/<host>/ctl/<verb>``: a request in the name of host ``host`` (one of HOST_VERBS)."""
+        return f"{self._host(host)}/ctl/{_host_verb(verb)}"
 
     def swap(self, host: str) -> str:
-        return swap(self.sim, host, prefix=self.prefix)
+        """``<p>/<sim>/host/<host>/ctl/swap``: tell agent host ``host`` to switch its agent kind."""
+        return self.host_ctl(host, "swap")
 
     def claim(self, host: str) -> str:
-        return claim(self.sim, host, prefix=self.prefix)
+        """``<p>/<sim>/host/<host>/ctl/claim``: host ``host`` claims aircraft (answered by the server)."""
+        return self.host_ctl(host, "claim")
 
     def release(self, host: str) -> str:
-        return release(self.sim, host, prefix=self.prefix)
+        """``<p>/<sim>/host/<host>/ctl/release``: host ``host`` releases aircraft (answered by the server)."""
+        return self.host_ctl(host, "release")
 
     def host_token(self, host: str) -> str:
-        return host_token(self.sim, host, prefix=self.prefix)
+        """``<p>/<sim>/host/<host>/alive``: liveliness token an agent host declares while it runs."""
+        return f"{self._host(host)}/alive"
 
     def server_token(self) -> str:
-        return server_token(self.sim, prefix=self.prefix)
+        """``<p>/<sim>/server``: liveliness token the sim server declares while it runs."""
+        return f"{self.base}/server"
+
+    # ---- wildcards (for subscribers, queryables and liveliness queries; never for publishing) ----
 
     def all_states(self) -> str:
-        return all_states(self.sim, prefix=self.prefix)
+        """``<p>/<sim>/ac/*/state``: every aircraft's state."""
+        return f"{self.base}/ac/*/state"
 
     def all_actions(self) -> str:
-        return all_actions(self.sim, prefix=self.prefix)
+        """``<p>/<sim>/host/*/ac/*/action``: every per-aircraft action of every host."""
+        return f"{self.base}/host/*/ac/*/action"
 
     def all_action_batches(self) -> str:
-        return all_action_batches(self.sim, prefix=self.prefix)
+        """``<p>/<sim>/host/*/actions``: every host's action batches."""
+        return f"{self.base}/host/*/actions"
 
     def all_host_events(self) -> str:
-        return all_host_events(self.sim, prefix=self.prefix)
+        """``<p>/<sim>/host/*/events``: every host's events."""
+        return f"{self.base}/host/*/events"
 
     def all_ctl(self) -> str:
-        return all_ctl(self.sim, prefix=self.prefix)
+        """``<p>/<sim>/ctl/*``: every server control verb (one queryable can serve them all)."""
+        return f"{self.base}/ctl/*"
 
     def all_host_ctl(self, verb: str) -> str:
-        return all_host_ctl(self.sim, verb, prefix=self.prefix)
+        """``<p>/<sim>/host/*/ctl/<verb>``: one host verb for every host (the server's claim / release queryables)."""
+        return f"{self.base}/host/*/ctl/{_host_verb(verb)}"
 
     def all_hosts(self) -> str:
-        return all_hosts(self.sim, prefix=self.prefix)
+        """``<p>/<sim>/host/*/alive``: every agent host's liveliness token."""
+        return f"{self.base}/host/*/alive"
 
     def everything(self) -> str:
-        return everything(self.sim, prefix=self.prefix)
+        """``<p>/<sim>/**``: the sim's whole key space (what a recorder subscribes to)."""
+        return f"{self.base}/**"
 
     def parse(self, key: str) -> ParsedKey:
         """:func:`parse` with this prefix; also raises if the key belongs to another sim."""
@@ -381,6 +267,12 @@ class Keys:
 
     def __repr__(self) -> str:
         return f"Keys({self.sim!r}, prefix={self.prefix!r})"
+
+
+def _host_verb(verb: str) -> str:
+    if verb not in HOST_VERBS:
+        raise ValueError(f"unknown host control verb {verb!r}; expected one of {', '.join(HOST_VERBS)}")
+    return verb
 
 
 _TOP = frozenset({"frame", "events", "clock", "applied", "outcome", "errors", "server"})

@@ -175,7 +175,7 @@ class SimServer(InboundMessages, ControlVerbs):
         self.opts = opts
         self.sim_id = opts.sim_id
         self.keys = Keys(opts.sim_id, prefix=opts.prefix)
-        self._base = f"{opts.prefix}/{opts.sim_id}"
+        self._base = self.keys.base
         self.mode = opts.mode
         self.out = out or (lambda s: print(s, flush=True))
         self.errors = ErrorCounter()

@@ -157,7 +157,7 @@ def fallback_events(port: int, sim_id: str, host: str) -> Iterator[threading.Eve
 
     session = open_session(lambda: make_config(mode="client", connect=[launch.endpoint(port)]), 20.0)
     try:
-        sub = session.declare_subscriber(keys.events(sim_id), on_event)
+        sub = session.declare_subscriber(keys.Keys(sim_id).events(), on_event)
         try:
             yield seen
         finally:

@@ -43,7 +43,7 @@ def test_sim_killed_and_restarted_hosts_and_recorder_carry_on(dep, tmp_path):
     h2.wait_line("claimed")
     with dep.session(None) as s:  # a few dozen steps in, SIGKILL: no goodbye, no end-of-episode event
         steps: list[int] = []
-        sub = s.declare_subscriber(keys.clock("s1"), lambda x: steps.append(decode(x.payload.to_bytes()).step))
+        sub = s.declare_subscriber(keys.Keys("s1").clock(), lambda x: steps.append(decode(x.payload.to_bytes()).step))
         wait_for(lambda: steps and steps[-1] >= 30, timeout=30, what="step 30 of the first server")
         sub.undeclare()
     first.p.send_signal(signal.SIGKILL)

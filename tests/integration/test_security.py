@@ -99,7 +99,7 @@ def test_each_identity_can_do_its_job_and_nothing_else(dep):
         h2.put(k.actions("h2"), GARBAGE)  # its own key: this one reaches the server
 
         # an agent of sim nyc cannot act on (or claim in) sim lab
-        h1s.put(keys.actions("lab", "h1"), GARBAGE)
+        h1s.put(keys.Keys("lab").actions("h1"), GARBAGE)
         with pytest.raises(ControlError, match="no reply"):
             ControlClient(h1s, "lab").request("claim", {"host": "h1", "patterns": ["*"]}, timeout=2.0)
         h1s.put(k.actions("h1"), GARBAGE)  # its own sim: reaches nyc

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 import struct
-import time
 
 import msgpack
 import numpy as np
@@ -144,30 +143,13 @@ def test_frame_without_routes():
     assert f.route(1) == []
 
 
-def test_frame_100_aircraft_fast():
+def test_frame_of_100_aircraft_and_a_100_action_batch_round_trip():
+    """Speed is measured by benchmarks/codec_throughput.py; here only that the sizes it times decode intact."""
     states = [sample_state(f"AC{i:03d}", 3, seed=i) for i in range(100)]
     f = Frame.from_states(3, 15.0, states)
-    payload = encode(f, SIM)
-    assert same(decode(payload), f)
-    n = 200
-    t0 = time.perf_counter()
-    for _ in range(n):
-        encode(f, SIM)
-    t_enc = (time.perf_counter() - t0) / n
-    t0 = time.perf_counter()
-    for _ in range(n):
-        decode(payload, Frame, sim=SIM)
-    t_dec = (time.perf_counter() - t0) / n
+    assert same(decode(encode(f, SIM), Frame, sim=SIM), f)
     batch = ActionBatch("h1", 3, [Action(s.acid, 3, i % 7, None, "h1") for i, s in enumerate(states)])
-    bp = encode(batch, SIM)
-    t0 = time.perf_counter()
-    for _ in range(n):
-        decode(encode(batch, SIM), ActionBatch)
-    t_batch = (time.perf_counter() - t0) / n
-    print(
-        f"\n100-aircraft frame: {len(payload)} bytes, encode {t_enc * 1e6:.0f} us, decode {t_dec * 1e6:.0f} us;"
-        f" 100-action batch: {len(bp)} bytes, encode+decode {t_batch * 1e6:.0f} us"
-    )
+    assert same(decode(encode(batch, SIM), ActionBatch), batch)
 
 
 def test_batch_fills_step_and_host():
@@ -313,7 +295,7 @@ def test_key_agreement():
     assert decode(st, key=k.state("AC001")).acid == "AC001"
     assert reason_of(st, key=k.state("AC002")) == "wrong_kind"
     assert reason_of(st, key=k.frame()) == "wrong_kind"
-    assert reason_of(st, key=keys.state("other", "AC001")) == "wrong_sim"
+    assert reason_of(st, key=keys.Keys("other").state("AC001")) == "wrong_sim"
     assert reason_of(st, key="elsewhere/x") == "wrong_kind"
     batch = encode(SAMPLES["actions"], SIM)
     assert decode(batch, key=k.actions("h1")).host == "h1"
@@ -341,7 +323,7 @@ def test_decode_request():
         decode_request(b"", key=k.frame())
     assert ei.value.reason == "wrong_kind"
     with pytest.raises(ProtocolError) as ei:
-        decode_request(b"", key=keys.ctl("other", "info"), sim=SIM)
+        decode_request(b"", key=keys.Keys("other").ctl("info"), sim=SIM)
     assert ei.value.reason == "wrong_sim"
 
 
@@ -374,7 +356,7 @@ def test_outcome_layout_and_strictness():
     assert d["kind"] == "outcome" and d["step"] == 12 and d["t"] == 65.0 and d["done"] is False
     assert d["terms"]["dtype"] == "<f8" and d["terms"]["shape"] == [4, 6]
     assert d["final_obs"]["dtype"] == "<f4" and d["final_obs"]["shape"] == [2, OBS_DIM]
-    back = decode(encode(o, SIM), Outcome, sim=SIM, key=keys.outcome(SIM))
+    back = decode(encode(o, SIM), Outcome, sim=SIM, key=keys.Keys(SIM).outcome())
     assert same(o, back) and back.ended() == [0, 3] and len(back) == 4
 
     def bad(**changes):
@@ -389,7 +371,7 @@ def test_outcome_layout_and_strictness():
     nan = np.array(o.reward)
     nan[1] = np.nan
     assert reason_of(bad(reward={"dtype": "<f8", "shape": [4], "data": nan.tobytes()})) == "non_finite"
-    assert reason_of(encode(o, SIM), key=keys.frame(SIM)) == "wrong_kind"  # an outcome on the frame key
+    assert reason_of(encode(o, SIM), key=keys.Keys(SIM).frame()) == "wrong_kind"  # an outcome on the frame key
     with pytest.raises(ProtocolError):
         encode(Outcome(step=12, t=60.0, episode=1, acids=["AC001"], flights=["AC001.1"], reward=np.zeros(1),
                        terms=np.zeros((1, 6)), terminals=["window_end"], final_obs=np.zeros((0, OBS_DIM), np.float32),

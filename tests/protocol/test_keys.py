@@ -11,71 +11,74 @@ SIM = "run-7.a_b"
 
 
 def all_concrete(sim: str, prefix: str = keys.PREFIX) -> list[tuple[str, ParsedKey]]:
-    kw = {"prefix": prefix}
+    k = Keys(sim, prefix=prefix)
     h = "host-1"
     out = [
-        (keys.state(sim, "AC001", **kw), ParsedKey(sim, "state", "AC001")),
-        (keys.action(sim, h, "AC001", **kw), ParsedKey(sim, "action", "AC001", h)),
-        (keys.frame(sim, **kw), ParsedKey(sim, "frame", None)),
-        (keys.actions(sim, h, **kw), ParsedKey(sim, "actions", h, h)),
-        (keys.events(sim, **kw), ParsedKey(sim, "events", None)),
-        (keys.clock(sim, **kw), ParsedKey(sim, "clock", None)),
-        (keys.applied(sim, **kw), ParsedKey(sim, "applied", None)),
-        (keys.outcome(sim, **kw), ParsedKey(sim, "outcome", None)),
-        (keys.errors(sim, **kw), ParsedKey(sim, "errors", None)),
-        (keys.host_events(sim, h, **kw), ParsedKey(sim, "host_events", h, h)),
-        (keys.host_errors(sim, h, **kw), ParsedKey(sim, "host_errors", h, h)),
-        (keys.swap(sim, h, **kw), ParsedKey(sim, "swap", h, h)),
-        (keys.claim(sim, h, **kw), ParsedKey(sim, "claim", h, h)),
-        (keys.release(sim, h, **kw), ParsedKey(sim, "release", h, h)),
-        (keys.host_token(sim, h, **kw), ParsedKey(sim, "host", h, h)),
-        (keys.server_token(sim, **kw), ParsedKey(sim, "server", None)),
+        (k.state("AC001"), ParsedKey(sim, "state", "AC001")),
+        (k.action(h, "AC001"), ParsedKey(sim, "action", "AC001", h)),
+        (k.frame(), ParsedKey(sim, "frame", None)),
+        (k.actions(h), ParsedKey(sim, "actions", h, h)),
+        (k.events(), ParsedKey(sim, "events", None)),
+        (k.clock(), ParsedKey(sim, "clock", None)),
+        (k.applied(), ParsedKey(sim, "applied", None)),
+        (k.outcome(), ParsedKey(sim, "outcome", None)),
+        (k.errors(), ParsedKey(sim, "errors", None)),
+        (k.host_events(h), ParsedKey(sim, "host_events", h, h)),
+        (k.host_errors(h), ParsedKey(sim, "host_errors", h, h)),
+        (k.swap(h), ParsedKey(sim, "swap", h, h)),
+        (k.claim(h), ParsedKey(sim, "claim", h, h)),
+        (k.release(h), ParsedKey(sim, "release", h, h)),
+        (k.host_token(h), ParsedKey(sim, "host", h, h)),
+        (k.server_token(), ParsedKey(sim, "server", None)),
     ]
-    out += [(keys.ctl(sim, v, **kw), ParsedKey(sim, "ctl", v)) for v in keys.VERBS]
+    out += [(k.ctl(v), ParsedKey(sim, "ctl", v)) for v in keys.VERBS]
     return out
 
 
 def test_exact_layout():
-    assert keys.state("s1", "AC001") == "aamcm/s1/ac/AC001/state"
-    assert keys.action("s1", "h1", "AC001") == "aamcm/s1/host/h1/ac/AC001/action"
-    assert keys.frame("s1") == "aamcm/s1/frame"
-    assert keys.actions("s1", "h1") == "aamcm/s1/host/h1/actions"
-    assert keys.events("s1") == "aamcm/s1/events"
-    assert keys.clock("s1") == "aamcm/s1/clock"
-    assert keys.errors("s1") == "aamcm/s1/errors"
-    assert keys.applied("s1") == "aamcm/s1/applied"
-    assert keys.outcome("s1") == "aamcm/s1/outcome"
-    assert keys.host_events("s1", "h1") == "aamcm/s1/host/h1/events"
-    assert keys.host_errors("s1", "h1") == "aamcm/s1/host/h1/errors"
+    k = Keys("s1")
+    assert k.state("AC001") == "aamcm/s1/ac/AC001/state"
+    assert k.action("h1", "AC001") == "aamcm/s1/host/h1/ac/AC001/action"
+    assert k.frame() == "aamcm/s1/frame"
+    assert k.actions("h1") == "aamcm/s1/host/h1/actions"
+    assert k.events() == "aamcm/s1/events"
+    assert k.clock() == "aamcm/s1/clock"
+    assert k.errors() == "aamcm/s1/errors"
+    assert k.applied() == "aamcm/s1/applied"
+    assert k.outcome() == "aamcm/s1/outcome"
+    assert k.host_events("h1") == "aamcm/s1/host/h1/events"
+    assert k.host_errors("h1") == "aamcm/s1/host/h1/errors"
     for v in ("reset", "step", "pause", "resume", "info", "stack"):
-        assert keys.ctl("s1", v) == f"aamcm/s1/ctl/{v}"
-    assert keys.swap("s1", "h1") == "aamcm/s1/host/h1/ctl/swap"
-    assert keys.claim("s1", "h1") == "aamcm/s1/host/h1/ctl/claim"
-    assert keys.release("s1", "h1") == "aamcm/s1/host/h1/ctl/release"
-    assert keys.host_token("s1", "h1") == "aamcm/s1/host/h1/alive"
-    assert keys.server_token("s1") == "aamcm/s1/server"
-    assert keys.all_states("s1") == "aamcm/s1/ac/*/state"
-    assert keys.all_actions("s1") == "aamcm/s1/host/*/ac/*/action"
-    assert keys.all_action_batches("s1") == "aamcm/s1/host/*/actions"
-    assert keys.all_host_events("s1") == "aamcm/s1/host/*/events"
-    assert keys.all_host_ctl("s1", "claim") == "aamcm/s1/host/*/ctl/claim"
-    assert keys.all_hosts("s1") == "aamcm/s1/host/*/alive"
-    assert keys.all_ctl("s1") == "aamcm/s1/ctl/*"
-    assert keys.everything("s1") == "aamcm/s1/**"
+        assert k.ctl(v) == f"aamcm/s1/ctl/{v}"
+    assert k.swap("h1") == "aamcm/s1/host/h1/ctl/swap"
+    assert k.claim("h1") == "aamcm/s1/host/h1/ctl/claim"
+    assert k.release("h1") == "aamcm/s1/host/h1/ctl/release"
+    assert k.host_token("h1") == "aamcm/s1/host/h1/alive"
+    assert k.server_token() == "aamcm/s1/server"
+    assert k.all_states() == "aamcm/s1/ac/*/state"
+    assert k.all_actions() == "aamcm/s1/host/*/ac/*/action"
+    assert k.all_action_batches() == "aamcm/s1/host/*/actions"
+    assert k.all_host_events() == "aamcm/s1/host/*/events"
+    assert k.all_host_ctl("claim") == "aamcm/s1/host/*/ctl/claim"
+    assert k.all_hosts() == "aamcm/s1/host/*/alive"
+    assert k.all_ctl() == "aamcm/s1/ctl/*"
+    assert k.everything() == "aamcm/s1/**"
+    assert k.base == "aamcm/s1"
 
 
 def test_everything_a_host_sends_is_under_its_own_chunk():
     """The access-control rules rest on this: a host's actions, claims, releases, events, errors and presence
     all lie under <p>/<sim>/host/<host>/, and nothing the server publishes does."""
     h = "h7"
-    mine = [keys.action("s1", h, "AC001"), keys.actions("s1", h), keys.host_events("s1", h), keys.host_errors("s1", h),
-            keys.claim("s1", h), keys.release("s1", h), keys.host_token("s1", h), keys.swap("s1", h)]
-    assert all(k.startswith(f"aamcm/s1/host/{h}/") for k in mine)
-    assert all(parse(k).host == h for k in mine)
-    server = [keys.frame("s1"), keys.state("s1", "AC001"), keys.events("s1"), keys.clock("s1"), keys.applied("s1"),
-              keys.outcome("s1"), keys.errors("s1"), keys.server_token("s1")] + [keys.ctl("s1", v) for v in keys.VERBS]
-    assert not any("/host/" in k for k in server)
-    assert all(parse(k).host is None for k in server)
+    k = Keys("s1")
+    mine = [k.action(h, "AC001"), k.actions(h), k.host_events(h), k.host_errors(h), k.claim(h), k.release(h),
+            k.host_token(h), k.swap(h)]
+    assert all(key.startswith(f"aamcm/s1/host/{h}/") for key in mine)
+    assert all(parse(key).host == h for key in mine)
+    server = [k.frame(), k.state("AC001"), k.events(), k.clock(), k.applied(), k.outcome(), k.errors(),
+              k.server_token()] + [k.ctl(v) for v in keys.VERBS]
+    assert not any("/host/" in key for key in server)
+    assert all(parse(key).host is None for key in server)
 
 
 @pytest.mark.parametrize("prefix", ["aamcm", "lab/aamcm", "x"])
@@ -88,55 +91,52 @@ def test_build_parse_roundtrip(prefix):
         assert (sim, kind, ident, host) == tuple(expected)
 
 
-def test_keys_class_matches_functions():
+def test_keys_parse_checks_the_sim():
     k = Keys(SIM)
-    assert k.state("AC9") == keys.state(SIM, "AC9")
-    assert k.action("h", "AC9") == keys.action(SIM, "h", "AC9")
-    assert k.claim("h") == keys.claim(SIM, "h")
-    assert k.ctl("info") == keys.ctl(SIM, "info")
-    assert k.everything() == keys.everything(SIM)
     assert k.parse(k.swap("h")) == ParsedKey(SIM, "swap", "h", "h")
-    with pytest.raises(ValueError):
-        k.parse(keys.frame("other"))
+    with pytest.raises(ValueError, match="belongs to sim 'other'"):
+        k.parse(Keys("other").frame())
     k2 = Keys(SIM, prefix="lab/aamcm")
     assert k2.frame() == f"lab/aamcm/{SIM}/frame"
-    assert "Keys(" in repr(k2)
+    assert repr(k2) == f"Keys({SIM!r}, prefix='lab/aamcm')"
 
 
 @pytest.mark.parametrize("bad", ["a/b", "a*", "*", "**", "$*", "a$b", "a?b", "a#b", "", "a b", "é", "x" * 65, None, 5])
 def test_bad_ids_refused(bad):
     assert not keys.is_id(bad)
     with pytest.raises(ValueError):
-        keys.state("s1", bad)
+        Keys("s1").state(bad)
     with pytest.raises(ValueError):
-        keys.frame(bad)
+        Keys(bad)
     with pytest.raises(ValueError):
-        keys.actions("s1", bad)
+        Keys("s1").actions(bad)
     with pytest.raises(ValueError):
-        keys.host_token("s1", bad)
+        Keys("s1").host_token(bad)
 
 
 def test_good_ids():
     for good in ("AC001", "a.b-c_d", "0", "x" * 64, "UAM-A"):
         assert keys.is_id(good)
-        assert parse(keys.state(good, good)) == ParsedKey(good, "state", good)
+        assert parse(Keys(good).state(good)) == ParsedKey(good, "state", good)
 
 
 def test_unknown_verb_refused():
     with pytest.raises(ValueError):
-        keys.ctl("s1", "fly")
+        Keys("s1").ctl("fly")
     with pytest.raises(ValueError):
-        keys.ctl("s1", "swap")  # a host verb, not a server verb
+        Keys("s1").ctl("swap")  # a host verb, not a server verb
     with pytest.raises(ValueError):
-        keys.ctl("s1", "claim")  # claims are made on the host's own key
+        Keys("s1").ctl("claim")  # claims are made on the host's own key
     with pytest.raises(ValueError):
-        keys.host_ctl("s1", "h1", "reset")
+        Keys("s1").host_ctl("h1", "reset")
+    with pytest.raises(ValueError):
+        Keys("s1").all_host_ctl("reset")
 
 
 def test_bad_prefix_refused():
     for bad in ("", "a//b", "a/*", "/aamcm", "aamcm/"):
         with pytest.raises(ValueError):
-            keys.frame("s1", prefix=bad)
+            Keys("s1", prefix=bad)
 
 
 @pytest.mark.parametrize(

@@ -124,11 +124,11 @@ def test_real_session_pub_sub_and_query():
             req = decode_request(q.payload.to_bytes() if q.payload is not None else None, key=str(q.key_expr), sim=sim)
             q.reply(q.key_expr, encode(ControlReply(True, data={"verb": req.verb}, step=0, t=0.0), sim))
 
-        qbl = server.declare_queryable(keys.ctl(sim, "info"), on_query)
+        qbl = server.declare_queryable(keys.Keys(sim).ctl("info"), on_query)
         try:
             with zenoh.open(make_config(mode="client", connect=[ep])) as client:
-                sub = client.declare_subscriber(keys.clock(sim), lambda s: got.append(s.payload.to_bytes()))
-                pub = server.declare_publisher(keys.clock(sim), **PUBLISHER_QOS)
+                sub = client.declare_subscriber(keys.Keys(sim).clock(), lambda s: got.append(s.payload.to_bytes()))
+                pub = server.declare_publisher(keys.Keys(sim).clock(), **PUBLISHER_QOS)
                 deadline = time.monotonic() + 10  # samples put before the subscription reaches the server are lost
                 while not pub.matching_status.matching:
                     assert time.monotonic() < deadline, "the client's subscription never reached the server"
@@ -138,7 +138,7 @@ def test_real_session_pub_sub_and_query():
                 for i in range(3):
                     pub.put(encode(Clock(i, 5.0 * i, "lockstep", False, 0, time.time()), sim))
                 replies = list(
-                    client.get(keys.ctl(sim, "info"), payload=encode(ControlRequest("info"), sim), timeout=5.0)
+                    client.get(keys.Keys(sim).ctl("info"), payload=encode(ControlRequest("info"), sim), timeout=5.0)
                 )
                 deadline = time.time() + 3
                 while len(got) < 3 and time.time() < deadline:
@@ -165,8 +165,8 @@ def test_conformance_live_watch():
 
         def publish():
             while not stop.is_set():
-                server.put(keys.frame(sim), encode(sample_frame(3), sim), **PUBLISHER_QOS)
-                server.put(keys.state(sim, "AC002"), encode(sample_state("AC001"), sim), **PUBLISHER_QOS)
+                server.put(keys.Keys(sim).frame(), encode(sample_frame(3), sim), **PUBLISHER_QOS)
+                server.put(keys.Keys(sim).state("AC002"), encode(sample_state("AC001"), sim), **PUBLISHER_QOS)
                 stop.wait(0.05)
 
         th = threading.Thread(target=publish)

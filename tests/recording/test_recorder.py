@@ -22,6 +22,7 @@ from sim_server.recording import Recorder, RecordingError, layout, read_recordin
 from tests.recording.reckit import SIM, _cached, synthetic_recording
 
 ROOT = Path(__file__).resolve().parents[2]
+KEYS = K.Keys(SIM)
 
 
 @pytest.fixture(scope="module")
@@ -50,8 +51,8 @@ def test_one_channel_per_kind_with_schemas(rec_path):
     assert all(len(v) == 1 for v in by_kind.values()), by_kind
     assert by_kind["state"][0].topic == f"aamcm/{SIM}/ac/*/state"
     assert by_kind["actions"][0].topic == f"aamcm/{SIM}/host/*/actions"
-    assert by_kind["host_events"][0].topic == K.host_events(SIM, "synthetic")  # the host's own agent_switch
-    assert by_kind["applied"][0].topic == K.applied(SIM)
+    assert by_kind["host_events"][0].topic == KEYS.host_events("synthetic")  # the host's own agent_switch
+    assert by_kind["applied"][0].topic == KEYS.applied()
     for c in rec.channels.values():
         assert c.message_encoding == "msgpack"
         assert c.schema == f"aamcm.{layout.KIND_SCHEMA[c.kind]}"
@@ -126,18 +127,18 @@ def test_ident_keys_rebuilt_and_misfits_kept_raw(tmp_path):
     good = encode(st, SIM)
     path = tmp_path / "raw.mcap"
     with Recorder(path) as rec:
-        rec.write(K.state(SIM, st.acid), good, 5.0, 1)
-        rec.write(K.state(SIM, "AC099"), good, 5.0, 2)  # the payload names another aircraft
-        rec.write(K.action(SIM, "h1", "AC001"), b"\xc1garbage", None, 3)  # not msgpack at all
+        rec.write(KEYS.state(st.acid), good, 5.0, 1)
+        rec.write(KEYS.state("AC099"), good, 5.0, 2)  # the payload names another aircraft
+        rec.write(KEYS.action("h1", "AC001"), b"\xc1garbage", None, 3)  # not msgpack at all
         rec.write("aamcm/syn/something/new", msgpack.packb({"t": 7.5}), None, 4)
-        rec.write_presence(K.host_token(SIM, "h1"), True, 5)
+        rec.write_presence(KEYS.host_token("h1"), True, 5)
         act = encode(Action("AC001", 3, 5, host="h1"), SIM)
-        rec.write(K.action(SIM, "h1", "AC001"), act, None, 6)  # both ids of the key in the payload
-        rec.write(K.action(SIM, "h2", "AC001"), act, None, 7)  # the payload names another host than its key
+        rec.write(KEYS.action("h1", "AC001"), act, None, 6)  # both ids of the key in the payload
+        rec.write(KEYS.action("h2", "AC001"), act, None, 7)  # the payload names another host than its key
     r = read_recording(path)
-    assert [m.key for m in r.messages] == [K.state(SIM, st.acid), K.state(SIM, "AC099"), K.action(SIM, "h1", "AC001"),
-                                           "aamcm/syn/something/new", K.host_token(SIM, "h1"),
-                                           K.action(SIM, "h1", "AC001"), K.action(SIM, "h2", "AC001")]
+    assert [m.key for m in r.messages] == [KEYS.state(st.acid), KEYS.state("AC099"), KEYS.action("h1", "AC001"),
+                                           "aamcm/syn/something/new", KEYS.host_token("h1"),
+                                           KEYS.action("h1", "AC001"), KEYS.action("h2", "AC001")]
     assert [m.kind for m in r.messages] == ["state", "raw", "raw", "raw", "host", "action", "raw"]
     assert r.messages[3].log_time_ns == 7_500_000_000  # sim time taken from the payload's t
     assert r.messages[2].payload == b"\xc1garbage"

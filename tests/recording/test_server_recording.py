@@ -85,7 +85,7 @@ def _run_server(path, fallback: str, stack: dict[int, str], seed: int):
     def apply_and_step():  # a stack command arriving while step k is open (after its frame)
         cmd = stack.get(srv.sim.k)
         if cmd is not None:
-            key = K.ctl("rs", "stack")
+            key = K.Keys("rs").ctl("stack")
             srv._handle(("ctl", key, encode(ControlRequest("stack", {"command": cmd}), "rs"), _Query(key, b"")))
         orig()
 
