@@ -46,8 +46,6 @@ PUBLISHER_QOS: dict = {"congestion_control": BLOCK}
 
 MODES = ("peer", "client", "router")
 LOOPBACK_ANY_PORT = "tcp/127.0.0.1:0"
-DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
-"""Endpoint used in examples and by ``aamcm demo``."""
 
 CONNECT_RETRY = {"period_init_ms": 250, "period_max_ms": 1000, "period_increase_factor": 2.0}
 """Reconnection pacing of every aamcm session (unless its config file sets ``connect/retry``)."""

@@ -26,7 +26,6 @@ from __future__ import annotations
 import time
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -295,14 +294,3 @@ def synthetic_episode(
         yield keys.clock(), encode(clock_of(sim), sim_id), sim.t
         counts = Counter(r["terminal"] for r in flight_records(sim))
         yield ev("info", what="window_end", complete=True, flights=len(sim.log), terminal=dict(counts), counters={})
-
-
-def write_synthetic(path: str | Path, config: SimConfig, *, chunk_size: int | None = None, **kw: Any) -> Path:
-    """Record :func:`synthetic_episode` into an MCAP file at ``path`` (wall times: now, 1 ms apart)."""
-    from .writer import DEFAULT_CHUNK_SIZE, Recorder
-
-    t0 = time.time_ns()
-    with Recorder(path, chunk_size=chunk_size or DEFAULT_CHUNK_SIZE, prefix=kw.get("prefix", K.PREFIX)) as rec:
-        for i, (key, payload, t) in enumerate(synthetic_episode(config, **kw)):
-            rec.write(key, payload, t, t0 + i * 1_000_000)
-    return Path(path)

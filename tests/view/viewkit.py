@@ -26,10 +26,11 @@ def need_chromium() -> None:
 def small_recording(path: Path, *, task: str = "T5", fleet: int = 10, window_h: float = 0.25) -> Path:
     """A real MCAP recording of one short episode (the core through the server's frame builder, no zenoh)."""
     from sim_server.episode import build_config
-    from sim_server.recording.synthetic import write_synthetic
+    from sim_server.recording.synthetic import synthetic_episode
+    from tests.recording.reckit import write
 
     cfg = build_config(task, placement="busiest", window_h=window_h, fleet=fleet)
-    return write_synthetic(path, cfg, seed=0, day=0)
+    return write(path, synthetic_episode(cfg, seed=0, day=0))
 
 
 def wait_serving(proc: subprocess.Popen, log: Path, timeout: float = 60.0) -> str:
