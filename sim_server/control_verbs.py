@@ -27,6 +27,7 @@ from protocol import (
     encode,
 )
 from protocol.keys import SERVER_HOST_VERBS, VERBS
+from sim_server import events
 from sim_server.core.errors import AamcmError
 from sim_server.core.kernel import NUMERICS
 from sim_server.core.scenario import load_scenario
@@ -201,7 +202,7 @@ class ControlVerbs:
         log_before = sim.log
         res = sim.stack(line)
         self.counters["stack_ok" if res.ok else "stack_failed"] += 1
-        self._event("stack", command=line, ok=res.ok, message=res.message)
+        self._publish_event(events.stack_event(sim, line, res.ok, res.message))
         if res.ok:
             if sim.log is not log_before:  # RESET ran inside the core: start the episode bookkeeping again
                 self._abort_step_requests("interrupted by RESET")
@@ -236,9 +237,8 @@ class ControlVerbs:
             self._subscribes[host] = a["subscribes"]
         self._note_kind(kind)
         for prev, lost in taken.items():
-            self._event("release", host=prev, aircraft=lost, why="claimed_by_other", by=host)
-        self._event("claim", host=host, kind=kind, patterns=list(a["patterns"]), aircraft=now,
-                    taken={h: v for h, v in taken.items()})
+            self._publish_event(events.release_event(self.sim, prev, lost, "claimed_by_other", by=host))
+        self._publish_event(events.claim_event(self.sim, host, kind, a["patterns"], now, taken))
         self.counters["claims"] += 1
         log.info("host %s claims %s: %d aircraft (%d taken over)", host, a["patterns"], len(now),
                  sum(len(v) for v in taken.values()))
@@ -248,7 +248,7 @@ class ControlVerbs:
         a = req.args
         acids = list(dict.fromkeys(self.sim.acids))
         lost = self.ownership.release(a["host"], a.get("patterns"), acids)
-        self._event("release", host=a["host"], aircraft=lost, why="request")
+        self._publish_event(events.release_event(self.sim, a["host"], lost, "request"))
         return ControlReply(ok=True, data={"aircraft": lost})
 
     def _abort_step_requests(self, why: str) -> None:

@@ -14,7 +14,8 @@ from __future__ import annotations
 import logging
 from operator import attrgetter
 
-from protocol import N_ACTIONS, Action, ActionBatch, Event, ProtocolError, check_action, decode, encode, is_id
+from protocol import N_ACTIONS, Action, ActionBatch, Event, ProtocolError, check_action, decode, is_id
+from sim_server import events
 
 log = logging.getLogger("sim_server.server")
 
@@ -146,7 +147,7 @@ class InboundMessages:
         lost = self.ownership.release(host, None, acids)
         self._subscribes.pop(host, None)
         if lost or self.ownership.claim_of(host) is None:
-            self._event("release", host=host, aircraft=lost, why="host_lost")
+            self._publish_event(events.release_event(self.sim, host, lost, "host_lost"))
         if self._open is not None:  # stop waiting for its aircraft in this step
             gone = [a for a in self._expect if self._owner_k.get(a) == host and a not in self._answered]
             for a in gone:
@@ -175,10 +176,7 @@ class InboundMessages:
                 self.counters["agent_switches"] += 1
                 log.info("host %s switched to %s at t=%s", host, to, ev.t)
                 # stamped as the host stamped it: the step it switched at
-                again = Event(kind="agent_switch", step=ev.step, t=ev.t, acid=ev.acid, data=dict(ev.data, host=host))
-                self.counters["events_agent_switch"] += 1
-                if self._session is not None:
-                    self._put(self.p_events, encode(again, self.sim_id))
+                self._publish_event(events.relayed_event(ev, host))
 
     def _note_kind(self, kind: str) -> None:
         name = kind.partition(":")[0]  # results name agents by kind, without the checkpoint

@@ -41,11 +41,8 @@ from typing import Any
 import numpy as np
 import zenoh
 
-import sim_server
 from protocol import (
     Action,
-    ActionBatch,
-    Clock,
     ControlReply,
     ErrorCounter,
     Event,
@@ -56,16 +53,14 @@ from protocol import (
 )
 from protocol.keys import SERVER_HOST_VERBS
 from protocol.zenoh_config import BLOCK, make_config
+from sim_server import events
 from sim_server.control import open_session
 from sim_server.control_verbs import ControlVerbs
 from sim_server.core.actions import UNSET
 from sim_server.core.errors import ConfigError
-from sim_server.core.kernel import NUMERICS
 from sim_server.core.metrics import flight_records
 from sim_server.core.scenario import Scenario, load_scenario
 from sim_server.core.simulation import EpisodeSpec, Simulation
-from sim_server.core.terminal import TERMINAL_STATES
-from sim_server.core.vehicles import TYPE_NAMES
 from sim_server.episode import build_config, check_schedule, check_seed_day, scenario_ref
 from sim_server.frames import FrameBuilder, before_step, core_reroute, frame_states, step_outcome, wire_reroute
 from sim_server.inbound import InboundMessages
@@ -252,22 +247,12 @@ class SimServer(InboundMessages, ControlVerbs):
             self._publish_reset()
 
     def reset_info(self) -> dict[str, Any]:
-        return {
-            "config": self.sim.config.to_dict(),
-            "seed": self.seed,
-            "day": self.day,
-            "task": self.sim.config.task,
-            "scenario": self.opts.scenario,
-            "energy": list(self.sim.config.energy.initial_kwh),
-            "plugins": [p.name for p in self.sim.plugins],
-            "version": sim_server.__version__,
-            "numerics": NUMERICS,
-            "episode": self.episode,
-            "server_session": self.server_session,
-        }
+        """The ``reset`` event's data of the episode now (:func:`sim_server.events.reset_data`)."""
+        return events.reset_data(self.sim, scenario=self.opts.scenario, episode=self.episode,
+                                 server_session=self.server_session)
 
     def _publish_reset(self) -> None:
-        self._event("reset", **self.reset_info())
+        self._publish_event(events.event(self.sim, "reset", **self.reset_info()))
         self._spawn_events(self.sim.active_slots)
         self._publish_clock()
 
@@ -386,22 +371,21 @@ class SimServer(InboundMessages, ControlVerbs):
             entry = self._state_pubs[acid] = (pub, listener)
         return entry[0]
 
-    def _event(self, ev: str, /, acid: str | None = None, **data: Any) -> None:
+    def _publish_event(self, ev: Event) -> None:
+        """Publish an event built by :mod:`sim_server.events` (counted as ``events_<kind>``)."""
         try:
-            payload = encode(Event(kind=ev, step=self.sim.k, t=self.sim.t, acid=acid, data=data), self.sim_id)
+            payload = encode(ev, self.sim_id)
         except ProtocolError as e:
-            log.error("event %s not encodable: %s", ev, e)
+            log.error("event %s not encodable: %s", ev.kind, e)
             return
-        self.counters[f"events_{ev}"] += 1
+        self.counters[f"events_{ev.kind}"] += 1
         if self._session is not None:
             self._put(self.p_events, payload)
 
     def _publish_clock(self) -> None:
         if self._session is None:
             return
-        c = Clock(step=self.sim.k, t=self.sim.t, mode=self.mode, paused=self.paused,
-                  airborne=int(self.sim.state.active.sum()), wall_time=time.time())
-        self._put(self.p_clock, encode(c, self.sim_id, check=False))
+        self._put(self.p_clock, encode(events.clock(self.sim, self.mode, self.paused), self.sim_id, check=False))
 
     def host_of(self, key: str) -> str | None:
         """The host id of a key under ``<p>/<sim>/host/<host>/`` (None for any other key)."""
@@ -495,7 +479,7 @@ class SimServer(InboundMessages, ControlVerbs):
     def _internal_error(self, key: str, e: BaseException) -> None:
         """A server-side failure while handling a message: an ``error`` event (for the recording)."""
         try:
-            self._event("error", reason="internal", key=key, detail=f"{type(e).__name__}: {e}"[:500])
+            self._publish_event(events.error_event(self.sim, "internal", key, f"{type(e).__name__}: {e}"))
         except Exception:
             log.exception("error event")
 
@@ -650,14 +634,11 @@ class SimServer(InboundMessages, ControlVerbs):
                 timeouts = [a for a in compress(acids, missing.tolist()) if a in late]
         self._report_fallbacks(timeouts)
         # what is applied, for recorders and the re-simulation check
-        live = flying.tolist()
-        ids = list(compress(acids, live))
+        ids = list(compress(acids, flying.tolist()))
         a = actions[slots[flying]]
         vals = np.where(a == UNSET, None, a).tolist()
         rr = list(map(wire.get, ids)) if wire else repeat(None)
-        items = list(map(Action, ids, repeat(k), vals, rr, repeat("server")))
-        self._put(self.p_applied,
-                  encode(ActionBatch(host="server", step=k, t=sim.t, actions=items), self.sim_id, check=False))
+        self._put(self.p_applied, encode(events.applied_batch(k, sim.t, ids, vals, rr), self.sim_id, check=False))
         self._open = None
         before = before_step(sim, self.frames) if self._outcome_wanted() else None
         res = sim.step(actions, reroutes)
@@ -700,8 +681,7 @@ class SimServer(InboundMessages, ControlVerbs):
             for host, group in by_host.items():
                 c = self.ownership.claim_of(host)
                 fb = c.fallback if c is not None and c.fallback else self.opts.fallback
-                self._event("fallback", acid=group[0] if len(group) == 1 else None, reason=reason, host=host,
-                            agent=fb, aircraft=group, episode=self.episode)
+                self._publish_event(events.fallback_event(self.sim, reason, host, fb, group, self.episode))
                 if reason == "timeout":
                     n = self._late_steps[host] = self._late_steps.get(host, 0) + 1
                     if not n & (n - 1):  # 1st, 2nd, 4th, 8th, ... time: a slow host does not flood the log
@@ -735,29 +715,17 @@ class SimServer(InboundMessages, ControlVerbs):
         if sp is None:
             return
         self._deferred = None
-        sim = self.sim
-        st = sim.state
-        n = len(sim.log)
+        n = len(self.sim.log)
         if n > self._n_logged:
-            recs = flight_records(sim, start=self._n_logged)
-            slots = np.array([sim.slot_of(r["aircraft"]) for r in recs], dtype=np.int64)
-            lat, lon = self.scenario.projection.to_latlon(st.x[slots], st.y[slots])  # one call for all of them
-            for r, la, lo in zip(recs, np.atleast_1d(lat).tolist(), np.atleast_1d(lon).tolist(), strict=True):
-                self._event("terminal", acid=r["aircraft"], state=r["terminal"],
-                            vertiport=r["terminal_vertiport"] if r["terminal"] in TERMINAL_STATES[:3] else None,
-                            lat=la, lon=lo, **r)
+            for ev in events.terminal_events(self.sim, self._n_logged):
+                self._publish_event(ev)
             self._n_logged = n
         if len(sp):
             self._spawn_events(sp)
 
     def _spawn_events(self, slots: np.ndarray) -> None:
-        sim = self.sim
-        st = sim.state
-        vids = self.scenario.vertiport_ids
-        for s in slots.tolist():
-            self._event("spawn", acid=sim.acids[s], flight=self.frames.flight_name(s),
-                        type=TYPE_NAMES[int(st.vtype[s])], origin=vids[int(st.origin[s])],
-                        destination=vids[int(st.destination[s])], energy_kwh=float(st.energy[s]))
+        for ev in events.spawn_events(self.sim, slots, self.frames.flight_name):
+            self._publish_event(ev)
 
     # ================================================================== main loop
     def _wait_for_hosts(self) -> None:
@@ -921,13 +889,10 @@ class SimServer(InboundMessages, ControlVerbs):
                     p.write_text(json.dumps(obj, indent=None if obj is records else 1))
                     self.out(f"wrote {p}")
             self._results_written = True
-        counts = Counter(r["terminal"] for r in flight_records(self.sim)) if why == "window_end" else None
         if self._session is not None:
             per_host = {h: {k: d[k] for k in ("actions_accepted", "actions_late", "rejected") if k in d}
                         for h, d in self._host_details([]).items()}
-            self._event("info", what=why, complete=complete, flights=len(self.sim.log),
-                        terminal=dict(counts) if counts is not None else {}, counters=dict(self.counters),
-                        hosts=per_host)
+            self._publish_event(events.end_event(self.sim, why, counters=self.counters, hosts=per_host))
 
     def timing(self) -> dict[str, Any]:
         """Wall-clock figures of this episode's steps [ms]: ``step`` is the period between two frames,

@@ -15,15 +15,14 @@ then for every step k:
 
 and at the end of the window a clock and the ``info`` event ``{what: "window_end", ...}``.
 
-The builders here (:func:`frame_from_sim`, :func:`reset_data`, :func:`terminal_events`,
-:func:`core_actions`) reuse the server's (``sim_server.frames``) or mirror its event data, and are what
-``aamcm verify`` rebuilds its expected frames with. The tests use this module to make recordings without
-zenoh; :class:`SyntheticPolicy` exercises every action kind, reroutes included.
+Every message is built as the server builds it: frames by ``sim_server.frames``, events, clocks and
+``applied`` batches by ``sim_server.events`` (the server's own builders), so the two cannot drift apart.
+:func:`frame_builder` and :func:`core_actions` are what ``aamcm verify`` re-simulates with. The tests use this
+module to make recordings without zenoh; :class:`SyntheticPolicy` exercises every action kind, reroutes included.
 """
 
 from __future__ import annotations
 
-import time
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -32,25 +31,20 @@ import numpy as np
 
 from protocol import keys as K
 from protocol.codec import encode
-from protocol.messages import Action, ActionBatch, Clock, Event, Frame, Reroute
+from protocol.messages import Action, ActionBatch, Event, Frame, Reroute
+from sim_server import events
 from sim_server.core.actions import UNSET
 from sim_server.core.actions import Reroute as CoreReroute
 from sim_server.core.config import SimConfig
 from sim_server.core.simulation import EpisodeSpec, Simulation
-from sim_server.core.terminal import TERMINAL_STATES
-from sim_server.core.vehicles import TYPE_NAMES
 
-SERVER_HOST = "server"
-"""``host`` of the ``applied`` batches."""
+EPISODE = 1
+"""The episode number of the synthetic episode (a server numbers its episodes from 1)."""
+SESSION = "synthetic"
+"""The ``server_session`` of the synthetic episode's reset data."""
 
 
 # ================================================================================ builders (pure)
-
-
-def episode_slots(sim: Simulation, episode: int = 0) -> np.ndarray:
-    """Flying slots of ``episode``, in slot order (the row order of the frame)."""
-    st = sim.state
-    return np.flatnonzero(st.active & (st.ep == episode))
 
 
 def frame_builder(sim: Simulation, *, routes: bool = True):
@@ -82,55 +76,6 @@ def hazard_list(sim: Simulation, episode: int = 0) -> list[dict[str, Any]]:
     return out
 
 
-def reset_data(sim: Simulation, *, scenario: str | None = None, version: str | None = None) -> dict[str, Any]:
-    """``data`` of the ``reset`` event, as the server sends it: ``{config, seed, day, task, scenario,
-    energy, plugins, version, numerics}`` — everything ``aamcm verify`` needs to re-simulate."""
-    from sim_server import __version__
-    from sim_server.core.kernel import NUMERICS
-
-    cfg = sim.config
-    e = sim.episodes[0]
-    return {
-        "config": cfg.to_dict(),
-        "seed": int(e.seed),
-        "day": int(e.day),
-        "task": cfg.task,
-        "scenario": scenario or cfg.scenario,
-        "energy": list(cfg.energy.initial_kwh),
-        "plugins": [p.name for p in sim.plugins],
-        "version": version or __version__,
-        "numerics": NUMERICS,
-    }
-
-
-def spawn_events(sim: Simulation, slots: np.ndarray, builder) -> list[Event]:
-    """``spawn`` events of ``slots`` (the server's data: flight, type, origin, destination, energy)."""
-    st = sim.state
-    vids = sim.scenario.vertiport_ids
-    return [Event("spawn", int(sim.k), float(sim.t), sim.acids[s], {
-        "flight": builder.flight_name(int(s)), "type": TYPE_NAMES[int(st.vtype[s])],
-        "origin": vids[int(st.origin[s])], "destination": vids[int(st.destination[s])],
-        "energy_kwh": float(st.energy[s])}) for s in np.asarray(slots).tolist()]
-
-
-def terminal_events(sim: Simulation, start: int) -> list[Event]:
-    """``terminal`` events of the flights logged from the ``start``-th on (the server's data: ``state``,
-    ``vertiport``, ``lat``, ``lon`` and the whole flight record: reward, actions, times, P_c...)."""
-    from sim_server.core.metrics import flight_records
-
-    st = sim.state
-    proj = sim.scenario.projection
-    out = []
-    for r in flight_records(sim, start=start):
-        slot = sim.slot_of(r["aircraft"])
-        lat, lon = proj.to_latlon(st.x[slot], st.y[slot])
-        data = {"state": r["terminal"],
-                "vertiport": r["terminal_vertiport"] if r["terminal"] in TERMINAL_STATES[:3] else None,
-                "lat": float(lat), "lon": float(lon), **r}
-        out.append(Event("terminal", int(sim.k), float(sim.t), r["aircraft"], data))
-    return out
-
-
 def core_actions(sim: Simulation, batch: ActionBatch) -> tuple[np.ndarray, dict[int, CoreReroute]]:
     """The core's ``step(actions, reroutes)`` arguments for an applied batch, converted as the server
     converts them (:func:`sim_server.frames.core_reroute`). Unknown aircraft or vertiport: KeyError."""
@@ -145,10 +90,6 @@ def core_actions(sim: Simulation, batch: ActionBatch) -> tuple[np.ndarray, dict[
         if a.reroute is not None:
             reroutes[s] = core_reroute(sim.scenario, a.reroute)
     return actions, reroutes
-
-
-def clock_of(sim: Simulation, mode: str = "lockstep", paused: bool = False) -> Clock:
-    return Clock(int(sim.k), float(sim.t), mode, paused, int(sim.state.active.sum()), time.time())
 
 
 # ================================================================================ synthetic policy
@@ -229,68 +170,57 @@ def synthetic_episode(
     kind = agent_kind
     n_logged = 0
 
-    def ev(kind_: str, acid: str | None = None, **data: Any) -> tuple[str, bytes, float]:
-        e = Event(kind_, int(sim.k), float(sim.t), acid, data)
-        return keys.events(), encode(e, sim_id), e.t
-
     def out(e: Event) -> tuple[str, bytes, float]:
         return keys.events(), encode(e, sim_id), e.t
 
-    yield ev("reset", **reset_data(sim))
-    for e in spawn_events(sim, sim.active_slots, fb):
+    def clock() -> tuple[str, bytes, float]:
+        return keys.clock(), encode(events.clock(sim, "lockstep", False), sim_id), sim.t
+
+    yield out(events.reset_event(sim, episode=EPISODE, server_session=SESSION))
+    for e in events.spawn_events(sim, sim.active_slots, fb.flight_name):
         yield out(e)
-    yield keys.clock(), encode(clock_of(sim), sim_id), sim.t
-    yield ev("claim", host=host, kind=kind, patterns=["*"], aircraft=list(dict.fromkeys(sim.acids)), taken={})
+    yield clock()
+    yield out(events.claim_event(sim, host, kind, ["*"], list(dict.fromkeys(sim.acids)), {}))
     horizon = sim.horizon_k if max_steps is None else min(sim.horizon_k, max_steps)
     while not sim.done.all() and sim.k < horizon:
         k = sim.k
         for cmd in stack.get(k, ()):  # commands that arrive before the step is published
             r = sim.stack(cmd)
-            yield ev("stack", command=cmd, ok=bool(r.ok), message=r.message)
+            yield out(events.stack_event(sim, cmd, r.ok, r.message))
             if r.ok:
                 sim._obs = None
         fr, slots = fb.build()
         fr.owners = [host] * len(fr.acids)
+        fr.episode = EPISODE
         yield keys.frame(), encode(fr, sim_id, check=False), fr.t
         if states:
             for i in range(len(fr.acids)):
                 yield keys.state(fr.acids[i]), encode(fr.state(i), sim_id, check=False), fr.t
-        yield keys.clock(), encode(clock_of(sim), sim_id), sim.t
+        yield clock()
         if k in swaps:  # the host switches at a step boundary and says so; the server passes it on
             new = swaps[k]
-            sw = Event("agent_switch", int(sim.k), float(sim.t), None,
-                       {"host": host, "from": kind, "to": new, "aircraft": list(fr.acids)})
+            sw = events.event(sim, "agent_switch", host=host, **{"from": kind, "to": new, "aircraft": list(fr.acids)})
             yield keys.host_events(host), encode(sw, sim_id), sw.t
-            yield out(sw)
+            yield out(events.relayed_event(sw, host))
             kind = new
         dropped = set(fallbacks.get(k, ())) & set(fr.acids)
         agent = [a for a in policy.act(sim, fr.acids, k, host) if a.acid not in dropped]
         yield keys.actions(host), encode(ActionBatch(host, k, agent, fr.t), sim_id), fr.t
         if dropped:
-            group = sorted(dropped)
-            yield ev("fallback", group[0] if len(group) == 1 else None, reason="timeout", host=host,
-                     agent="no_action", aircraft=group)
+            yield out(events.fallback_event(sim, "timeout", host, "no_action", sorted(dropped), EPISODE))
         given = {a.acid: a for a in agent}
-        st = sim.state
-        items = []
-        for i, acid in enumerate(fr.acids):
-            if st.active[int(slots[i])]:
-                a = given.get(acid)
-                items.append(Action(acid, k, a.action if a else None, a.reroute if a else None, SERVER_HOST))
-        batch = ActionBatch(SERVER_HOST, k, items, float(sim.t))
+        flying = [acid for i, acid in enumerate(fr.acids) if sim.state.active[int(slots[i])]]
+        chosen = [given.get(acid) for acid in flying]
+        batch = events.applied_batch(k, sim.t, flying, [a.action if a else None for a in chosen],
+                                     [a.reroute if a else None for a in chosen])
         yield keys.applied(), encode(batch, sim_id, check=False), float(sim.t)
         acts, rr = core_actions(sim, batch)
         res = sim.step(acts, rr)
-        for e in terminal_events(sim, n_logged):
+        for e in events.terminal_events(sim, n_logged):
             yield out(e)
         n_logged = len(sim.log)
-        for e in spawn_events(sim, np.flatnonzero(res.spawned), fb):
+        for e in events.spawn_events(sim, np.flatnonzero(res.spawned), fb.flight_name):
             yield out(e)
     if sim.done.all():
-        from collections import Counter
-
-        from sim_server.core.metrics import flight_records
-
-        yield keys.clock(), encode(clock_of(sim), sim_id), sim.t
-        counts = Counter(r["terminal"] for r in flight_records(sim))
-        yield ev("info", what="window_end", complete=True, flights=len(sim.log), terminal=dict(counts), counters={})
+        yield clock()
+        yield out(events.end_event(sim, "window_end", counters={}, hosts={}))

@@ -5,10 +5,11 @@ from __future__ import annotations
 
 import pytest
 
-from protocol import ControlRequest, encode
+from protocol import ControlRequest, decode, encode
 from protocol import keys as K
 from sim_server.recording import read_recording
 from sim_server.recording.verify import verify_recording
+from tests.recording.reckit import synthetic_messages
 
 server = pytest.importorskip("sim_server.server")
 
@@ -145,7 +146,7 @@ def test_stack_created_aircraft_keep_their_own_flight_ids(tmp_path):
 
 
 def test_verify_finds_a_changed_reward(tmp_path):
-    from protocol import Outcome, decode
+    from protocol import Outcome
     from sim_server.recording import Recorder
 
     src, dst = tmp_path / "a.mcap", tmp_path / "b.mcap"
@@ -166,3 +167,31 @@ def test_verify_finds_a_changed_reward(tmp_path):
     assert not res.identical
     mm = res.mismatch
     assert mm.step == 60 and mm.field.startswith("outcome reward"), mm.line()
+
+
+def test_the_server_and_the_synthetic_episode_publish_events_of_one_shape(tmp_path):
+    """Both build their events with sim_server.events: an event kind carries the same fields in a server
+    recording and in a synthetic one, and the same episode opens with the same reset data and spawns."""
+    path = tmp_path / "server.mcap"
+    _run_server(path, "no_action", STACK, 5)
+    recorded = [m.decode() for m in read_recording(path).of_kind("events")]
+    synthetic = [decode(p) for key, p, _ in synthetic_messages(5, stack={k: [c] for k, c in STACK.items()})
+                 if key.endswith("/events")]
+
+    def fields(events) -> dict[str, set[tuple[str, ...]]]:
+        out: dict[str, set[tuple[str, ...]]] = {}
+        for e in events:
+            out.setdefault(e.kind, set()).add(tuple(e.data))
+        return out
+
+    rf, sf = fields(recorded), fields(synthetic)
+    assert {"reset", "spawn", "stack", "terminal", "info"} <= rf.keys() & sf.keys()
+    assert {k: rf[k] for k in rf.keys() & sf.keys()} == {k: sf[k] for k in rf.keys() & sf.keys()}
+    reset_r, reset_s = (next(e.data for e in evs if e.kind == "reset") for evs in (recorded, synthetic))
+    assert {k: v for k, v in reset_r.items() if k != "server_session"} == \
+        {k: v for k, v in reset_s.items() if k != "server_session"}
+    # until the first flight ends (the two fly different agents) the traffic is the same
+    t_end = min(e.t for e in recorded + synthetic if e.kind == "terminal")
+    spawns = [[(e.step, e.acid, e.data) for e in evs if e.kind == "spawn" and e.t < t_end]
+              for evs in (recorded, synthetic)]
+    assert spawns[0] == spawns[1] and spawns[0]

@@ -13,7 +13,8 @@ from protocol.zenoh_config import make_config  # noqa: E402
 from sim_server import launch  # noqa: E402
 from sim_server.core.simulation import EpisodeSpec, Simulation  # noqa: E402
 from sim_server.episode import build_config  # noqa: E402
-from sim_server.recording.synthetic import clock_of, frame_from_sim, reset_data  # noqa: E402
+from sim_server.events import clock, reset_data  # noqa: E402
+from sim_server.recording.synthetic import frame_from_sim  # noqa: E402
 from sim_server.view.live import LiveSource  # noqa: E402
 
 
@@ -46,7 +47,7 @@ def test_latest_frame_wins_and_bad_messages_are_counted() -> None:
                 f = frame_from_sim(sim)
                 frames.append(f)
                 pubs["frame"].put(encode(f, sim_id, check=False))
-            pubs["clock"].put(encode(clock_of(sim), sim_id))
+            pubs["clock"].put(encode(clock(sim, "lockstep", False), sim_id))
             _wait(lambda: src.frames_seen >= 4 and src._clock[0] >= 1 and len(src._events) >= 2)
             u = src.tick()
             assert u["frame"]["step"] == frames[-1].step and u["frame"]["acid"] == list(frames[-1].acids)

@@ -9,8 +9,8 @@ import numpy as np
 
 from sim_server.core.simulation import EpisodeSpec, Simulation
 from sim_server.episode import build_config
+from sim_server.events import reset_data
 from sim_server.recording.synthetic import hazard_list as core_hazards
-from sim_server.recording.synthetic import reset_data
 from sim_server.view.scene import SceneBuilder, plane, scene_from_sim
 
 
