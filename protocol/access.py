@@ -339,6 +339,8 @@ def shipped_configs() -> dict[str, str]:
 
 
 def _parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
+    from .zenoh_config import add_zenoh_args  # zenoh is imported only to run the command
+
     ap = argparse.ArgumentParser(prog="python -m protocol.access", description=__doc__.split("\n")[0])
     sub = ap.add_subparsers(dest="what", required=True)
     r = sub.add_parser("router", help="write a secured router config (JSON5)")
@@ -347,9 +349,9 @@ def _parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     r.add_argument("--lab-sim", action="append", default=None, metavar="ID",
                    help="sim ids the sim, operator, viewer and recorder users work on (repeatable; default *: any)")
     r.add_argument("--hosts", default="h1,h2", help="agent host ids of the first --sim, comma-separated")
-    r.add_argument("--listen", action="append", default=None, metavar="ENDPOINT")
-    r.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
-                   help="another router to mesh with")
+    add_zenoh_args(r, mode=False, config=False, prefix=False,
+                   listen_help="endpoint the router listens on (repeatable; default tcp/0.0.0.0:7447)",
+                   connect_help="endpoint of another router to mesh with (repeatable)")
     r.add_argument("--users-file", default="/run/secrets/zenoh_users")
     r.add_argument("--mesh-user", action="append", default=[], metavar="USER",
                    help="user name of a meshed router that connects to this one (role router)")
@@ -364,7 +366,8 @@ def _parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     r.add_argument("--out", default="-")
     c = sub.add_parser("client", help="write a client config for one user (JSON5)")
     c.add_argument("user")
-    c.add_argument("--connect", action="append", default=None, metavar="ENDPOINT")
+    add_zenoh_args(c, listen=False, mode=False, config=False, prefix=False,
+                   connect_help="endpoint of the router the client connects to (repeatable; default tcp/router:7447)")
     c.add_argument("--tls-ca", default=None, metavar="FILE")
     c.add_argument("--out", default="-")
     t = sub.add_parser("tls", help="write a private CA and a router certificate: ca.pem, router.pem, router-key.pem")
@@ -384,6 +387,8 @@ def _parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    from .zenoh_config import endpoints
+
     a = _parse_args(argv)
     if a.what == "secrets":
         files = write_secrets(a.dir, [u.strip() for u in a.users.split(",") if u.strip()], overwrite=a.overwrite)
@@ -408,11 +413,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         idents += [Identity(u, "router", tuple(lab)) for u in a.mesh_user]
         idents += [Identity(f"router-{i}", "router", tuple(lab), cert_cn=cn) for i, cn in enumerate(a.mesh_cert)]
         tls = TLS_SECRETS if a.tls else tls_files(a.tls_dir) if a.tls_dir else None
-        cfg = router_config(idents, listen=a.listen or ["tcp/0.0.0.0:7447"], connect=a.connect,
+        cfg = router_config(idents, listen=endpoints(a.listen) or ["tcp/0.0.0.0:7447"], connect=endpoints(a.connect),
                             users_file=a.users_file, tls=tls)
         text = to_json5(cfg, "aamcm: secured zenoh router config (python -m protocol.access router); docs/deploy.md")
     else:
-        cfg = client_config(a.user, connect=a.connect or ["tcp/router:7447"], tls_ca=a.tls_ca)
+        cfg = client_config(a.user, connect=endpoints(a.connect) or ["tcp/router:7447"], tls_ca=a.tls_ca)
         text = to_json5(cfg, f"aamcm: zenoh client config of user {a.user!r} (password from AAMCM_ZENOH_PASSWORD"
                              "_FILE or AAMCM_ZENOH_PASSWORD); see docs/deploy.md")
     if a.out == "-":

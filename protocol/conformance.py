@@ -25,7 +25,7 @@ import json
 import math
 import sys
 from collections import Counter
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -507,20 +507,25 @@ def check_files(paths: Iterable[str | Path], sim: str | None = None) -> list[Res
     return out
 
 
-def check_live(sim: str, connect: list[str], seconds: float = 5.0, zenoh_config: str | None = None) -> list[Result]:
-    """Watch ``<p>/<sim>/**`` for ``seconds`` and check every message on its key."""
+def check_live(sim: str, connect: Sequence[str] = (), seconds: float = 5.0, zenoh_config: str | None = None, *,
+               config: Any = None, prefix: str = keys.PREFIX) -> list[Result]:
+    """Watch ``<p>/<sim>/**`` for ``seconds`` and check every message on its key. The session: ``config`` (a
+    ``zenoh.Config``), else a client connecting to ``connect`` (or the ``zenoh_config`` file's mode)."""
     from .zenoh_config import collect, make_config  # zenoh only here: the rest works without it
 
     kinds: Counter[str] = Counter()
     errors = ErrorCounter(throttle=False)
     examples: dict[str, str] = {}
-    cfg = make_config(mode="client" if zenoh_config is None else None, connect=connect, config_file=zenoh_config)
-    for key, payload in collect(cfg, keys.Keys(sim).everything(), seconds):
+    if config is None:
+        config = make_config(mode="client" if zenoh_config is None else None, connect=connect,
+                             config_file=zenoh_config)
+    everything = keys.Keys(sim, prefix=prefix).everything()
+    for key, payload in collect(config, everything, seconds):
         try:
-            p = keys.parse(key)
+            p = keys.parse(key, prefix=prefix)
             if not keys.KEY_MESSAGE_KINDS[p.kind]:
                 continue
-            msg = decode(payload, sim=sim, key=key)
+            msg = decode(payload, sim=sim, key=key, prefix=prefix)
             kinds[msg.KIND] += 1
         except ProtocolError as e:
             errors.add(e)
@@ -532,24 +537,32 @@ def check_live(sim: str, connect: list[str], seconds: float = 5.0, zenoh_config:
     for reason, n in sorted(errors.snapshot().items()):
         res.append(Result(f"live rejected {reason}", False, f"{n}x, e.g. {examples.get(reason, '')}"))
     if not kinds and not errors.total:
-        res.append(Result("live traffic", False, f"nothing arrived on {keys.Keys(sim).everything()} in {seconds} s"))
+        res.append(Result("live traffic", False, f"nothing arrived on {everything} in {seconds} s"))
     return res
 
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m protocol.conformance``: print one line per check; exit 0 when every check passes."""
+    from .zenoh_config import add_zenoh_args, check_zenoh_config, config_from_args  # zenoh only to run it
+
     ap = argparse.ArgumentParser(prog="python -m protocol.conformance", description=__doc__.split("\n")[0])
     ap.add_argument("--write-vectors", metavar="DIR", help="write test vectors for other implementations")
     ap.add_argument("--check", nargs="+", metavar="FILE", help="decode payload files from another encoder")
     ap.add_argument("--sim", default=None, help="with --check: the sim id the files must carry")
     ap.add_argument("--sim-id", default=None, help="live check: the sim to watch")
-    ap.add_argument("--connect", action="append", default=[], metavar="ENDPOINT", help="live check: endpoint")
-    ap.add_argument("--zenoh-config", default=None, metavar="FILE", help="live check: zenoh config file")
+    add_zenoh_args(ap, listen=False, default_mode="client",
+                   connect_help="live check: endpoint of the sim (or a router), e.g. tcp/127.0.0.1:7447 (repeatable)")
     ap.add_argument("--seconds", type=float, default=5.0, help="live check: how long to watch [s]")
     ap.add_argument("-q", "--quiet", action="store_true", help="print failures and the summary only")
     args = ap.parse_args(argv)
     if args.sim_id is not None and not (args.connect or args.zenoh_config):
         print("protocol.conformance: --sim-id needs --connect ENDPOINT or --zenoh-config FILE", file=sys.stderr)
+        return 2
+    try:
+        keys.check_prefix(args.prefix)
+        check_zenoh_config(args)
+    except ValueError as e:
+        print(f"protocol.conformance: {e}", file=sys.stderr)
         return 2
     if args.write_vectors:
         path = write_vectors(args.write_vectors)
@@ -558,7 +571,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.check:
         results += check_files(args.check, args.sim)
     if args.sim_id is not None:
-        results += check_live(args.sim_id, args.connect, args.seconds, args.zenoh_config)
+        results += check_live(args.sim_id, seconds=args.seconds, config=config_from_args(args), prefix=args.prefix)
     if not args.check and args.sim_id is None:
         results += check_all()
     for r in results:

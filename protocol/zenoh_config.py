@@ -3,7 +3,8 @@ zenoh).
 
 Rules (docs/protocol.md#10-zenoh-settings): multicast scouting is always off, endpoints are explicit, publishers
 of states and actions use ``CongestionControl.BLOCK``. ``make_config`` builds a ``zenoh.Config`` that follows them;
-``add_zenoh_args`` adds the shared command-line flags and ``config_from_args`` turns them into a config.
+``add_zenoh_args`` declares the zenoh command-line flags of every aamcm command (the one place they are
+written) and ``config_from_args`` turns them into a config.
 
 A note on topology, checked on zenoh 1.10 over loopback: peers do not forward data between two other
 peers. Two processes that both *connect* to a server peer and listen nowhere never see each other's
@@ -291,54 +292,113 @@ def explain_open_failure(cfg: zenoh.Config, error: BaseException | str, *, waite
             f"{ENV_USER} and {ENV_PASSWORD_FILE}, or use the role's --zenoh-config)")
 
 
-def add_zenoh_args(parser: argparse.ArgumentParser, *, mode_alias: bool | None = None) -> argparse.ArgumentParser:
-    """Add the shared flags ``--listen``, ``--connect`` (repeatable, or comma-separated),
-    ``--zenoh-mode`` (alias ``--mode``) and ``--zenoh-config`` to ``parser`` and return it.
+_ENDPOINT_RE = re.compile(r"(tcp|udp|tls|quic|ws)/(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):(\d{1,5})")
+_UNIX_RE = re.compile(r"unixsock-stream/.+")
 
-    The parsed values land in ``args.listen``, ``args.connect``, ``args.zenoh_mode`` and
-    ``args.zenoh_config``. ``aamcm sim`` already owns ``--mode`` (lockstep|fast|realtime, docs/cli.md#aamcm-sim), so the
-    ``--mode`` alias is added only when ``mode_alias`` is true, or when it is None (default) and the
-    parser has no ``--mode`` yet: add the stepping ``--mode`` first, or pass ``mode_alias=False``.
+_DEFAULT_MODE = "zenoh_default_mode"
+"""Where :func:`add_zenoh_args` keeps a command's default session mode in the parsed namespace."""
+
+
+def endpoint_arg(text: str) -> str:
+    """argparse type of a zenoh endpoint: ``tcp/127.0.0.1:7447`` (or ``udp``/``tls``/``quic``/``ws`` host:port,
+    ``unixsock-stream/PATH``). Several may be given comma-separated."""
+    parts = [p.strip() for p in str(text).split(",") if p.strip()]
+    if not parts:
+        raise argparse.ArgumentTypeError(f"empty endpoint {text!r}")
+    for p in parts:
+        m = _ENDPOINT_RE.fullmatch(p)
+        if m is None and _UNIX_RE.fullmatch(p) is None:
+            raise argparse.ArgumentTypeError(
+                f"invalid endpoint {p!r}: expected PROTO/HOST:PORT, e.g. tcp/127.0.0.1:7447")
+        if m is not None and not 0 < int(m.group(3)) <= 65535:
+            raise argparse.ArgumentTypeError(f"invalid endpoint {p!r}: port must be in 1..65535")
+    return ",".join(parts)
+
+
+def add_zenoh_args(
+    parser: argparse.ArgumentParser,
+    *,
+    listen: bool = True,
+    connect: bool = True,
+    mode: bool = True,
+    config: bool = True,
+    prefix: bool = True,
+    default_mode: str | None = None,
+    listen_help: str = "endpoint to listen on, e.g. tcp/127.0.0.1:7447 (repeatable)",
+    connect_help: str = "endpoint of the sim server (or a router), e.g. tcp/127.0.0.1:7447 (repeatable)",
+) -> argparse._ArgumentGroup:
+    """The zenoh flags of every aamcm command, in one ``zenoh`` group of ``parser`` (returned): ``--listen`` and
+    ``--connect`` (endpoints, checked; repeatable or comma-separated), ``--zenoh-mode``, ``--zenoh-config`` and
+    ``--prefix`` (the key prefix); each can be left out. The values land in ``args.listen``, ``args.connect``,
+    ``args.zenoh_mode``, ``args.zenoh_config`` and ``args.prefix``, where :func:`zenoh_mode`,
+    :func:`check_zenoh_config` and :func:`config_from_args` read them.
+
+    ``default_mode``: the session mode without ``--zenoh-mode`` and without a config file that sets one; None:
+    peer when the process listens, client when it only connects. Credentials are never flags: they come from
+    the config file or the environment (``AAMCM_ZENOH_USER``, ``AAMCM_ZENOH_PASSWORD_FILE``; docs/deploy.md).
     """
-    if mode_alias is None:
-        mode_alias = "--mode" not in parser._option_string_actions
     g = parser.add_argument_group("zenoh")
-    g.add_argument(
-        "--listen",
-        action="append",
-        default=[],
-        metavar="ENDPOINT",
-        help="endpoint to listen on, e.g. tcp/127.0.0.1:7447 (repeatable)",
-    )
-    g.add_argument(
-        "--connect",
-        action="append",
-        default=[],
-        metavar="ENDPOINT",
-        help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)",
-    )
-    flags = ["--zenoh-mode", "--mode"] if mode_alias else ["--zenoh-mode"]
-    g.add_argument(*flags, dest="zenoh_mode", choices=MODES, default=None, help="zenoh session mode (default: peer)")
-    g.add_argument(
-        "--zenoh-config",
-        default=None,
-        metavar="FILE",
-        help="zenoh JSON5 config file; the flags above override it; multicast scouting stays off",
-    )
-    return parser
+    if listen:
+        g.add_argument("--listen", action="append", type=endpoint_arg, default=[], metavar="ENDPOINT",
+                       help=listen_help)
+    if connect:
+        g.add_argument("--connect", action="append", type=endpoint_arg, default=[], metavar="ENDPOINT",
+                       help=connect_help)
+    if mode:
+        shown = default_mode or ("peer when it listens, client when it only connects" if listen else "client")
+        g.add_argument("--zenoh-mode", choices=MODES, default=None,
+                       help=f"zenoh session mode (default: {shown}"
+                            + ("; a --zenoh-config file's mode if it has one)" if config else ")"))
+        parser.set_defaults(**{_DEFAULT_MODE: default_mode})
+    if config:
+        g.add_argument("--zenoh-config", metavar="FILE", default=None,
+                       help="zenoh JSON5 config file (e.g. a role's config of docker/zenoh/, with its user name); "
+                            "the flags above override it; multicast scouting stays off")
+    if prefix:
+        g.add_argument("--prefix", default="aamcm", help="key prefix (default: aamcm)")
+    return g
 
 
-def config_from_args(args: argparse.Namespace, *, default_mode: str = "peer") -> zenoh.Config:
-    """``make_config`` from the flags added by :func:`add_zenoh_args`."""
-    mode = getattr(args, "zenoh_mode", None)
-    cfile = getattr(args, "zenoh_config", None)
-    if mode is None and cfile is None:
-        mode = default_mode
+def endpoints(values: Sequence[str] | None) -> list[str]:
+    """The endpoints of repeated, comma-separated ``--listen`` / ``--connect`` values, one per item."""
+    return [e for v in values or () for e in v.split(",")]
+
+
+def zenoh_mode(args: argparse.Namespace) -> str | None:
+    """The session mode of parsed :func:`add_zenoh_args` flags: ``--zenoh-mode`` if given; else the config
+    file's (None) when there is one; else the command's default; else peer for a process that listens and
+    client for one that only connects."""
+    if getattr(args, "zenoh_mode", None):
+        return args.zenoh_mode
+    if getattr(args, "zenoh_config", None):
+        return None
+    default = getattr(args, _DEFAULT_MODE, None)
+    if default:
+        return default
+    return "peer" if getattr(args, "listen", None) else "client"
+
+
+def check_zenoh_config(args: argparse.Namespace) -> None:
+    """``--zenoh-config FILE`` exists and reads as a zenoh config, with the environment's credentials (ValueError
+    naming the flag otherwise): checked before anything starts."""
+    f = getattr(args, "zenoh_config", None)
+    if f is None:
+        return
+    if not os.path.isfile(f):
+        raise ValueError(f"--zenoh-config {f}: no such file")
+    try:
+        make_config(mode=None, config_file=f)
+    except ValueError as e:
+        raise ValueError(f"--zenoh-config {f}: {e}") from None
+
+
+def config_from_args(args: argparse.Namespace) -> zenoh.Config:
+    """``make_config`` from the flags added by :func:`add_zenoh_args` (the mode: :func:`zenoh_mode`)."""
     return make_config(
-        mode=mode,
-        listen=getattr(args, "listen", None) or (),
-        connect=getattr(args, "connect", None) or (),
-        config_file=cfile,
+        mode=zenoh_mode(args),
+        listen=endpoints(getattr(args, "listen", None)),
+        connect=endpoints(getattr(args, "connect", None)),
+        config_file=getattr(args, "zenoh_config", None),
     )
 
 

@@ -1,5 +1,5 @@
 """What the sim server says about its episode, built in one place: every :class:`~protocol.Event` it publishes on
-``events`` (docs/protocol.md#event), its :class:`~protocol.Clock` and the ``applied`` batch.
+``events`` (docs/protocol.md#events), its :class:`~protocol.Clock` and the ``applied`` batch.
 
 Each builder is a pure function of the simulation (and of the few facts only the server knows: the episode
 number, its session, who claimed what); it returns the message, the caller publishes it.

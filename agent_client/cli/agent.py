@@ -8,7 +8,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from sim_server.cli.common import add_common_zenoh, check_output, check_zenoh_config, endpoints, ident, nonneg_float
+from protocol.zenoh_config import add_zenoh_args, check_zenoh_config, endpoints, zenoh_mode
+from sim_server.cli.common import check_output, ident, nonneg_float
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -31,7 +32,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="how long to wait for a lost server to come back before exiting [s] (default 0: for ever)")
     p.add_argument("--health-file", default=None, metavar="FILE",
                    help="touch FILE about once a second while flying for a live server (container healthcheck)")
-    add_common_zenoh(p, listen=False, connect=True, default_mode="client")
+    add_zenoh_args(p, listen=False, default_mode="client")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -56,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
         patterns = [p.strip() for p in args.aircraft.split(",") if p.strip()]
         host = AgentHost(HostOptions(sim_id=args.sim_id, connect=connect, kind=args.kind, patterns=patterns,
                                      host_id=args.host_id, fallback=args.fallback, per_aircraft=args.per_aircraft,
-                                     zenoh_mode=args.zenoh_mode, zenoh_config=args.zenoh_config, prefix=args.prefix,
+                                     zenoh_mode=zenoh_mode(args), zenoh_config=args.zenoh_config, prefix=args.prefix,
                                      server_timeout=args.timeout, reconnect_timeout=args.reconnect_timeout,
                                      health_file=args.health_file))
         return host.run()
@@ -77,7 +78,7 @@ def _swap(args: argparse.Namespace, connect: list[str]) -> int:
     if not args.host_id:
         raise ValueError("agent swap needs --host-id NAME")
     try:
-        rep = swap_host(args.sim_id, connect, args.host_id, args.kind, zenoh_mode=args.zenoh_mode,
+        rep = swap_host(args.sim_id, connect, args.host_id, args.kind, zenoh_mode=zenoh_mode(args),
                         zenoh_config=args.zenoh_config, prefix=args.prefix, timeout=min(args.timeout, 10.0))
     except ControlError as e:
         print(f"aamcm agent swap: error: {e}", file=sys.stderr)

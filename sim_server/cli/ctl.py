@@ -6,9 +6,10 @@ import argparse
 import json
 import sys
 
+from protocol.zenoh_config import add_zenoh_args, check_zenoh_config, config_from_args, endpoints
 from sim_server.core.tasks import TASKS
 
-from .common import add_common_zenoh, check_zenoh_config, endpoints, energy_range, ident, seed_int
+from .common import energy_range, ident, seed_int
 
 VERBS = ("info", "reset", "step", "pause", "resume", "stack", "claim", "release")
 
@@ -26,7 +27,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--energy", type=energy_range, default=None, metavar="LO-HI", help="reset: energy range [kWh]")
     p.add_argument("--scenario", default=None, help="reset: scenario name or folder")
     p.add_argument("--timeout", type=float, default=None, help="reply timeout [s] (default 10; step: more)")
-    add_common_zenoh(p, listen=False, connect=True, default_mode="client")
+    add_zenoh_args(p, listen=False, default_mode="client")
 
 
 def _request(args: argparse.Namespace) -> tuple[str, dict]:
@@ -65,7 +66,6 @@ def _request(args: argparse.Namespace) -> tuple[str, dict]:
 def run(args: argparse.Namespace) -> int:
     import zenoh
 
-    from protocol.zenoh_config import make_config
     from sim_server.control import ControlClient, ControlError, open_session
 
     connect = endpoints(args.connect)
@@ -75,8 +75,7 @@ def run(args: argparse.Namespace) -> int:
     check_zenoh_config(args)
     timeout = args.timeout or (10.0 + (req.get("n", 1) * 2.5 if verb == "step" else 0.0))
     try:
-        with open_session(lambda: make_config(mode=args.zenoh_mode, connect=connect,
-                                              config_file=args.zenoh_config), min(timeout, 10.0)) as s:
+        with open_session(lambda: config_from_args(args), min(timeout, 10.0)) as s:
             ctl = ControlClient(s, args.sim_id, prefix=args.prefix)
             ctl.wait_server(timeout=min(timeout, 10.0))
             rep = ctl.request(verb, req, timeout=timeout)

@@ -5,7 +5,9 @@ from __future__ import annotations
 import argparse
 import sys
 
-from .common import add_common_zenoh, check_output, check_zenoh_config, endpoints, ident, nonneg_float, zenoh_mode
+from protocol.zenoh_config import add_zenoh_args, check_zenoh_config, config_from_args
+
+from .common import check_output, ident, nonneg_float
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -32,14 +34,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="refuse to start with less free disk space (default 64 MB)")
     p.add_argument("--health-file", default=None, metavar="FILE",
                    help="touch FILE about once a second while recording (container healthcheck)")
-    add_common_zenoh(p, listen=True, connect=True, default_mode=None)
+    add_zenoh_args(p)
 
 
 def run(args: argparse.Namespace) -> int:
     import zenoh
 
     from protocol import keys as K
-    from protocol.zenoh_config import make_config
     from sim_server.recording.live import record
 
     K.check_prefix(args.prefix)
@@ -47,16 +48,14 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--duration must be > 0 s, not {args.duration}")
     if args.chunk_kib < 4:
         raise ValueError(f"--chunk-kib must be >= 4, not {args.chunk_kib}")
-    listen, connect = endpoints(args.listen), endpoints(args.connect)
-    if not (connect or listen or args.zenoh_config):
+    if not (args.connect or args.listen or args.zenoh_config):
         raise ValueError("give --connect ENDPOINT (the sim's endpoint, or a router), --listen or --zenoh-config")
     check_output(args.out, "--out")
     check_output(args.health_file, "--health-file")
     check_zenoh_config(args)
-    mode = zenoh_mode(args)
 
     def cfg() -> zenoh.Config:
-        return make_config(mode=mode, listen=listen, connect=connect, config_file=args.zenoh_config)
+        return config_from_args(args)
 
     try:
         return record(args.sim_id, cfg, args.out, prefix=args.prefix, duration=args.duration,

@@ -16,7 +16,9 @@ import sys
 import threading
 import time
 
-from .common import add_common_zenoh, check_output, check_zenoh_config, endpoints
+from protocol.zenoh_config import add_zenoh_args, check_zenoh_config, config_from_args
+
+from .common import check_output
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -27,7 +29,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                                    "another router. Ctrl-C stops it.")
     p.add_argument("--health-file", default=None, metavar="FILE",
                    help="touch FILE about once a second while routing (container healthcheck)")
-    add_common_zenoh(p, listen=True, connect=True, default_mode="router")
+    add_zenoh_args(p, default_mode="router", prefix=False,
+                   connect_help="endpoint of another router to mesh with, e.g. tcp/127.0.0.1:7448 (repeatable)")
 
 
 def describe(cfg) -> str:
@@ -58,15 +61,14 @@ def describe(cfg) -> str:
 def run(args: argparse.Namespace) -> int:
     import zenoh
 
-    from protocol.zenoh_config import ConnectFailure, config_endpoints, make_config
+    from protocol.zenoh_config import ConnectFailure, config_endpoints
 
-    listen, connect = endpoints(args.listen), endpoints(args.connect)
-    if not listen and not args.zenoh_config:
+    if not args.listen and not args.zenoh_config:
         raise ValueError("--listen ENDPOINT (or a --zenoh-config FILE with listen endpoints) is required, "
                          "e.g. --listen tcp/127.0.0.1:7447")
     check_zenoh_config(args)
     check_output(args.health_file, "--health-file")
-    cfg = make_config(mode=args.zenoh_mode or "router", listen=listen, connect=connect, config_file=args.zenoh_config)
+    cfg = config_from_args(args)
     where = ", ".join(config_endpoints(cfg, "listen")) or "(no listen endpoint)"
     stop = threading.Event()
     if threading.current_thread() is threading.main_thread():

@@ -5,22 +5,11 @@ from __future__ import annotations
 import argparse
 import sys
 
+from protocol.zenoh_config import add_zenoh_args, check_zenoh_config, endpoints, zenoh_mode
 from sim_server.core.tasks import TASKS
 from sim_server.episode import PLACEMENTS
 
-from .common import (
-    add_common_zenoh,
-    check_output,
-    check_scenario,
-    check_zenoh_config,
-    endpoints,
-    energy_range,
-    ident,
-    nonneg_float,
-    positive_float,
-    seed_int,
-    zenoh_mode,
-)
+from .common import check_output, check_scenario, energy_range, ident, nonneg_float, positive_float, seed_int
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -65,7 +54,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--record", default=None, metavar="FILE", help="record every message to an MCAP file")
     p.add_argument("--health-file", default=None, metavar="FILE",
                    help="touch FILE about once a second while serving (for a container healthcheck)")
-    add_common_zenoh(p, listen=True, connect=True, default_mode=None)
+    add_zenoh_args(p)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -7,7 +7,9 @@ import signal
 import sys
 import threading
 
-from .common import add_common_zenoh, endpoints, ident
+from protocol.zenoh_config import add_zenoh_args, check_zenoh_config, config_from_args, endpoints
+
+from .common import ident
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -24,7 +26,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--speed", type=float, default=60.0, metavar="X",
                    help="recording: initial play speed [sim s per wall s] (default 60)")
     p.add_argument("--play", action="store_true", help="recording: start playing at once")
-    add_common_zenoh(p, listen=False, connect=True, default_mode="client")
+    add_zenoh_args(p, listen=False, default_mode="client")
 
 
 def _check(args: argparse.Namespace) -> None:
@@ -62,16 +64,11 @@ def run(args: argparse.Namespace) -> int:
             source.command({"play": True})
         what = f"recording {rec.path.name}: {source.count} frames"
     else:
-        from protocol.zenoh_config import make_config
         from sim_server.view.live import LiveSource
 
-        connect = endpoints(args.connect)
-
-        def zconfig():
-            return make_config(mode=args.zenoh_mode, connect=connect, config_file=args.zenoh_config)
-
-        source = LiveSource(args.sim_id, zconfig, prefix=args.prefix)
-        what = f"sim {args.sim_id} via {', '.join(connect) or args.zenoh_config}"
+        check_zenoh_config(args)
+        source = LiveSource(args.sim_id, lambda: config_from_args(args), prefix=args.prefix)
+        what = f"sim {args.sim_id} via {', '.join(endpoints(args.connect)) or args.zenoh_config}"
     try:
         server = ViewServer(source, port=args.port, rate_hz=args.rate)
     except OSError as e:

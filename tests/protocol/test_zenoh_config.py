@@ -17,7 +17,9 @@ from protocol.zenoh_config import (  # noqa: E402
     PUBLISHER_QOS,
     add_zenoh_args,
     config_from_args,
+    endpoints,
     make_config,
+    zenoh_mode,
 )
 
 
@@ -84,25 +86,42 @@ def test_qos_constants():
 
 
 def test_cli_flags():
-    p = add_zenoh_args(argparse.ArgumentParser())
-    a = p.parse_args(
-        [
-            "--listen",
-            "tcp/127.0.0.1:7447",
-            "--connect",
-            "tcp/127.0.0.1:1",
-            "--connect",
-            "tcp/127.0.0.1:2",
-            "--mode",
-            "client",
-        ]
-    )
-    assert a.listen == ["tcp/127.0.0.1:7447"] and a.connect == ["tcp/127.0.0.1:1", "tcp/127.0.0.1:2"]
-    assert a.zenoh_mode == "client" and a.zenoh_config is None
+    p = argparse.ArgumentParser()
+    add_zenoh_args(p)
+    a = p.parse_args(["--listen", "tcp/127.0.0.1:7447", "--connect", "tcp/127.0.0.1:1,tcp/127.0.0.1:2",
+                      "--connect", "tcp/127.0.0.1:3", "--zenoh-mode", "client", "--prefix", "lab/aamcm"])
+    assert a.listen == ["tcp/127.0.0.1:7447"] and a.connect == ["tcp/127.0.0.1:1,tcp/127.0.0.1:2", "tcp/127.0.0.1:3"]
+    assert endpoints(a.connect) == ["tcp/127.0.0.1:1", "tcp/127.0.0.1:2", "tcp/127.0.0.1:3"]
+    assert a.zenoh_mode == "client" and a.zenoh_config is None and a.prefix == "lab/aamcm"
     cfg = config_from_args(a)
     assert get(cfg, "mode") == "client" and get(cfg, "scouting/multicast/enabled") is False
-    assert get(cfg, "connect/endpoints") == ["tcp/127.0.0.1:1", "tcp/127.0.0.1:2"]
-    assert get(config_from_args(p.parse_args([])), "mode") == "peer"
+    assert get(cfg, "connect/endpoints") == ["tcp/127.0.0.1:1", "tcp/127.0.0.1:2", "tcp/127.0.0.1:3"]
+
+
+def test_cli_mode_defaults():
+    """The mode without --zenoh-mode: a config file's own; else the command's default; else peer when it listens,
+    client when it only connects."""
+    p = argparse.ArgumentParser()
+    add_zenoh_args(p)
+    assert zenoh_mode(p.parse_args([])) == "client"
+    assert zenoh_mode(p.parse_args(["--listen", "tcp/127.0.0.1:7447"])) == "peer"
+    assert zenoh_mode(p.parse_args(["--zenoh-config", "x.json5"])) is None
+    assert get(config_from_args(p.parse_args(["--listen", "tcp/127.0.0.1:7447"])), "mode") == "peer"
+    r = argparse.ArgumentParser()
+    add_zenoh_args(r, default_mode="router")
+    assert zenoh_mode(r.parse_args([])) == "router" and zenoh_mode(r.parse_args(["--zenoh-mode", "peer"])) == "peer"
+    assert "default: router; a --zenoh-config file's mode" in " ".join(r.format_help().split())
+
+
+def test_cli_flags_options_and_bad_endpoints(capsys):
+    p = argparse.ArgumentParser()
+    add_zenoh_args(p, listen=False, mode=False, config=False, prefix=False)
+    assert vars(p.parse_args([])) == {"connect": []}
+    for bad in ("127.0.0.1:7447", "tcp/127.0.0.1:70000", "tcp/127.0.0.1"):
+        with pytest.raises(SystemExit) as e:
+            p.parse_args(["--connect", bad])
+        assert e.value.code == 2
+        assert f"invalid endpoint {bad!r}" in capsys.readouterr().err
 
 
 def test_cli_flags_beside_sim_mode():
