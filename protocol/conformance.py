@@ -282,11 +282,22 @@ def to_jsonable(msg: Any) -> dict:
 # ============================================================================ checks
 
 
+class CheckFailed(Exception):
+    """A conformance check found the implementation wrong (the message says how). Raised, not asserted, so the
+    checks still run under ``python -O``."""
+
+
+def require(ok: bool, message: str) -> None:
+    """Fail the running check with ``message`` unless ``ok``."""
+    if not ok:
+        raise CheckFailed(message)
+
+
 def _run(name: str, fn: Callable[[], str | None]) -> Result:
     try:
         detail = fn()
-    except AssertionError as e:
-        return Result(name, False, str(e) or "assertion failed")
+    except CheckFailed as e:
+        return Result(name, False, str(e))
     except Exception as e:  # a check must report, not crash
         return Result(name, False, f"{type(e).__name__}: {e}")
     return Result(name, True, detail or "")
@@ -300,12 +311,12 @@ def check_roundtrip(enc: Callable[[Any, str], bytes] = encode, dec: Callable[...
         def one(msg: Any = msg) -> str:
             payload = enc(msg, SIM)
             raw = msgpack.unpackb(payload, raw=False)
-            assert isinstance(raw, dict), "payload is not a msgpack map"
-            assert raw.get("v") == SCHEMA_VERSION, f"v={raw.get('v')!r}"
-            assert raw.get("sim") == SIM, f"sim={raw.get('sim')!r}"
-            assert raw.get("kind") == msg.KIND, f"kind={raw.get('kind')!r}"
+            require(isinstance(raw, dict), "payload is not a msgpack map")
+            require(raw.get("v") == SCHEMA_VERSION, f"v={raw.get('v')!r}")
+            require(raw.get("sim") == SIM, f"sim={raw.get('sim')!r}")
+            require(raw.get("kind") == msg.KIND, f"kind={raw.get('kind')!r}")
             back = dec(payload, type(msg), sim=SIM)
-            assert same(msg, back), "decoded message differs"
+            require(same(msg, back), "decoded message differs")
             return f"{len(payload)} bytes"
 
         out.append(_run(f"roundtrip {name}", one))
@@ -321,9 +332,9 @@ def check_rejections(dec: Callable[..., Any] = decode) -> list[Result]:
             try:
                 dec(payload, expect, sim=SIM)
             except ProtocolError as e:
-                assert e.reason == reason, f"rejected as {e.reason!r}, expected {reason!r} ({e.detail})"
+                require(e.reason == reason, f"rejected as {e.reason!r}, expected {reason!r} ({e.detail})")
                 return e.reason
-            raise AssertionError(f"accepted; expected rejection as {reason!r}")
+            raise CheckFailed(f"accepted; expected rejection as {reason!r}")
 
         out.append(_run(f"reject {name}", one))
     return out
@@ -359,10 +370,10 @@ def check_semantic() -> list[Result]:
             try:
                 check_action(a, **kw)
             except ProtocolError as e:
-                assert reason is not None, f"rejected as {e.reason!r}; expected acceptance"
-                assert e.reason == reason, f"rejected as {e.reason!r}, expected {reason!r}"
+                require(reason is not None, f"rejected as {e.reason!r}; expected acceptance")
+                require(e.reason == reason, f"rejected as {e.reason!r}, expected {reason!r}")
                 return e.reason
-            assert reason is None, f"accepted; expected {reason!r}"
+            require(reason is None, f"accepted; expected {reason!r}")
             return "accepted"
 
         out.append(_run(f"semantic {name}", one))
@@ -370,8 +381,8 @@ def check_semantic() -> list[Result]:
     def batch() -> str:
         b = ActionBatch("h1", 12, [Action("AC001", 12, 1, None, "h1"), Action("AC002", 12, 1, None, "h1")])
         ok, bad = check_batch(b, **kw)
-        assert [a.acid for a in ok] == ["AC001"], ok
-        assert [e.reason for e in bad] == ["not_owner"], bad
+        require([a.acid for a in ok] == ["AC001"], f"accepted {[a.acid for a in ok]}, expected ['AC001']")
+        require([e.reason for e in bad] == ["not_owner"], f"rejected as {[e.reason for e in bad]}, expected not_owner")
         return "1 accepted, 1 not_owner"
 
     out.append(_run("semantic batch keeps good actions", batch))
@@ -379,8 +390,9 @@ def check_semantic() -> list[Result]:
     def counter() -> str:
         c = ErrorCounter()
         reports = [c.record(ProtocolError("garbage", "x"), "k") for _ in range(5)]
-        assert c["garbage"] == 5 and c.total == 5
-        assert [r.count for r in reports if r is not None] == [1, 2, 4]
+        require(c["garbage"] == 5 and c.total == 5, f"counted {c['garbage']} (total {c.total}), expected 5")
+        counts = [r.count for r in reports if r is not None]
+        require(counts == [1, 2, 4], f"reported at counts {counts}, expected [1, 2, 4]")
         return "counted 5, reported 1, 2, 4"
 
     out.append(_run("error counter", counter))
@@ -414,7 +426,7 @@ def check_keys() -> list[Result]:
 
         def one(key: str = key, kind: str = kind, ident: str | None = ident, host: str | None = host) -> str:
             p = keys.parse(key)
-            assert p == (SIM, kind, ident, host), f"parse({key!r}) = {p}"
+            require(p == (SIM, kind, ident, host), f"parse({key!r}) = {p}")
             return key
 
         out.append(_run(f"key {kind} {ident or ''}".rstrip(), one))
@@ -425,13 +437,13 @@ def check_keys() -> list[Result]:
                 k.state(bad)
             except ValueError:
                 continue
-            raise AssertionError(f"id {bad!r} accepted")
+            raise CheckFailed(f"id {bad!r} accepted")
         for bad in ("aamcm/conf/ac/*/state", "aamcm/conf/nope", "other/conf/frame", "aamcm/conf/ctl/fly"):
             try:
                 keys.parse(bad)
             except ValueError:
                 continue
-            raise AssertionError(f"key {bad!r} parsed")
+            raise CheckFailed(f"key {bad!r} parsed")
         return "refused"
 
     out.append(_run("key bad ids and keys refused", bad_ids))
@@ -442,11 +454,11 @@ def check_keys() -> list[Result]:
         try:
             decode(encode(st, SIM), key=k.state("AC002"))
         except ProtocolError as e:
-            assert e.reason == "wrong_kind", e.reason
+            require(e.reason == "wrong_kind", f"rejected as {e.reason!r}, expected 'wrong_kind'")
         else:
-            raise AssertionError("state of AC001 accepted on AC002's key")
+            raise CheckFailed("state of AC001 accepted on AC002's key")
         req = decode_request(b"", key=k.ctl("info"), sim=SIM)
-        assert req.verb == "info"
+        require(req.verb == "info", f"decoded verb {req.verb!r} on the info key")
         return "key/message agreement enforced"
 
     out.append(_run("key message agreement", on_key))
@@ -500,7 +512,7 @@ def check_files(paths: Iterable[str | Path], sim: str | None = None) -> list[Res
             try:
                 msg = decode(p.read_bytes(), sim=sim)
             except ProtocolError as e:
-                raise AssertionError(f"rejected: {e}") from None
+                raise CheckFailed(f"rejected: {e}") from None
             return msg.KIND
 
         out.append(_run(f"file {p}", one))

@@ -240,7 +240,9 @@ def check_request(req: _m.ControlRequest, verb: str | None = None) -> None:
             raise ProtocolError("out_of_range", "reset: energy must satisfy 0 <= lo <= hi", field="energy")
 
 
-assert set(VERB_ARGS) == set(VERBS) | set(HOST_VERBS)
+if set(VERB_ARGS) != set(VERBS) | set(HOST_VERBS):  # every verb has its argument checks (also under -O)
+    raise ImportError(f"protocol.validation: VERB_ARGS and the verbs differ: "
+                      f"{sorted(set(VERB_ARGS) ^ (set(VERBS) | set(HOST_VERBS)))}")
 
 
 # ---- counting ----

@@ -50,6 +50,7 @@ class InboundMessages:
                 self._missing -= len(new)
                 self.counters["actions_received"] += len(acids)
                 self.counters["actions_accepted"] += len(acids)
+                self._count_host(host, "actions_accepted", len(acids))  # host_details counts them too
                 return
             # plain actions of aircraft this host owns this step, one by one; the rest take the checked path
             owner = self._owner_k.get

@@ -200,7 +200,8 @@ class PPO:
         flying = np.flatnonzero(cont[T - 1])  # still airborne after the rollout: bootstrap from V(s_T)
         if len(flying):
             pos = np.searchsorted(stepper.slots, flying)  # active slots are sorted; these are among them
-            assert np.array_equal(stepper.slots[np.minimum(pos, len(stepper.slots) - 1)], flying)
+            if not np.array_equal(stepper.slots[np.minimum(pos, len(stepper.slots) - 1)], flying):
+                raise RuntimeError("PPO rollout: aircraft still flying at its end are not among the active slots")
             boot[T - 1, flying] = self._values(stepper.obs[pos])
 
         adv = flight_gae(rew_b, val_b, valid, cont, boot, a.gamma, a.gae_lambda)

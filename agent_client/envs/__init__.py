@@ -75,4 +75,6 @@ register_envs()
 
 __all__ = ["ENV_IDS", "register_envs", "parallel_env", "CMEnv", "CMParallelEnv", "CMVectorEnv", "VectorStep", "Backend",
            "Frame", "Outcome", "LocalBackend", "RemoteBackend", "EnvError"]
-assert set(__all__) == {"ENV_IDS", "register_envs", "parallel_env", *_LAZY}
+if set(__all__) != {"ENV_IDS", "register_envs", "parallel_env", *_LAZY}:  # checked in -O runs too
+    raise ImportError(f"agent_client.envs: __all__ and the lazy names differ: "
+                      f"{sorted(set(__all__) ^ {'ENV_IDS', 'register_envs', 'parallel_env', *_LAZY})}")

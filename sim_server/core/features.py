@@ -158,7 +158,8 @@ WPT_SLICE = NYC_LAYOUT.wpt_slice  # the N_WPT waypoint tokens (4 each) inside O_
 DEST_SLICE = NYC_LAYOUT.dest_slice  # V_t, 24
 VP_SLICE = NYC_LAYOUT.vp_slice  # h_t, 87 on nyc (a scenario of V vertiports: 3·V from VP_SLICE.start on)
 
-assert OBS_DIM == 128, OBS_DIM
+if OBS_DIM != 128:  # the paper's 128 features on nyc (also checked under -O)
+    raise ImportError(f"sim_server.core.features: the nyc layout has {OBS_DIM} features, not 128")
 
 
 def normalise(obs: np.ndarray) -> np.ndarray:

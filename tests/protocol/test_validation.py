@@ -340,6 +340,35 @@ def test_conformance_main(capsys, tmp_path):
         assert reason_of(payload, expect, sim=spec["sim"]) == spec["reason"]
 
 
+def test_conformance_checks_fail_a_wrong_implementation_under_python_O():
+    """The checks raise (CheckFailed), they do not assert: under ``python -O`` a wrong encoder and a lax
+    decoder still fail them."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    code = (
+        "import msgpack\n"
+        "from protocol.codec import decode, encode\n"
+        "from protocol.conformance import check_rejections, check_roundtrip\n"
+        "def wrong_sim(msg, sim):\n"
+        "    raw = msgpack.unpackb(encode(msg, sim), raw=False)\n"
+        "    raw['sim'] = 'other'\n"
+        "    return msgpack.packb(raw)\n"
+        "def lax(payload, expect=None, sim=None):\n"
+        "    return None\n"
+        "rt, rj = check_roundtrip(enc=wrong_sim), check_rejections(dec=lax)\n"
+        "print(sum(not r.ok for r in rt), len(rt), sum(not r.ok for r in rj), len(rj))\n"
+        "print(rt[0].line())\n"
+    )
+    root = Path(__file__).resolve().parents[2]
+    out = subprocess.run([sys.executable, "-O", "-c", code], cwd=root, capture_output=True, text=True, check=True,
+                         env={"PYTHONPATH": str(root), "PATH": ""}).stdout.splitlines()
+    failed_rt, n_rt, failed_rj, n_rj = map(int, out[0].split())
+    assert failed_rt == n_rt > 0 and failed_rj == n_rj > 0
+    assert out[1].startswith("FAIL") and "sim='other'" in out[1]
+
+
 def test_check_action_accepts_numpy_scalars_in_process():
     a = Action("AC001", np.int64(10), np.int64(4), Reroute("VP00", [(np.float32(40.5), np.float64(-74.0))]), "h1")
     assert sem(a) is None

@@ -12,6 +12,8 @@ from pathlib import Path
 import pytest
 
 from protocol.codec import decode
+from protocol.zenoh_config import make_config
+from sim_server.control import ControlClient, ControlError, open_session
 from sim_server.recording import read_recording
 from sim_server.recording.live import start_recorder
 from sim_server.recording.verify import verify_recording
@@ -25,6 +27,29 @@ SIM = "rec-it"
 
 def _start(args, log: Path):
     return launch.start(args, stdout=log.open("w"), stderr=subprocess.STDOUT)
+
+
+def _wait_info(ctl, cond, what: str, procs, timeout: float = 60.0) -> dict:
+    """Poll the sim's ``info`` until ``cond(info)``; fail when the episode ends first, a process exits or
+    ``timeout`` s pass (the sim runs in realtime: waiting on what it reports, not on the wall clock)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        for p in procs:
+            if p.poll() is not None:
+                raise AssertionError(f"{p.args[3:5]} exited with {p.returncode} while waiting for {what}")
+        try:
+            info = ctl.call("info", timeout=5.0).data
+        except ControlError as e:  # the sim ended (and exited) first
+            raise AssertionError(f"{what}: not seen ({e})") from None
+        if cond(info):
+            return info
+        if info["done"] or time.monotonic() > deadline:
+            raise AssertionError(f"{what}: not seen by step {info['step']} (done: {info['done']})")
+        time.sleep(0.02)
+
+
+def _accepted(info: dict) -> int:
+    return int(info["counters"].get("actions_accepted", 0))
 
 
 @pytest.fixture(scope="module")
@@ -47,16 +72,23 @@ def session(tmp_path_factory):
                         "--host-id", "h1"], d / "agent.log")
         procs.append(agent)
         launch.wait_ready(SIM, p_sim, hosts=["h1"], procs=procs, timeout=60)
-        time.sleep(1.0)  # ~8 steps flown by the heuristic
-        swap = _start(["agent", "swap", "--sim-id", SIM, "--connect", launch.endpoint(p_sim), "--host-id", "h1",
-                       "--kind", "nominal"], d / "swap.log")
-        assert swap.wait(30) == 0, (d / "swap.log").read_text()
-        time.sleep(0.5)
-        agent.send_signal(signal.SIGSTOP)  # the host stalls: its aircraft fall back (reason timeout)
-        time.sleep(0.6)
-        agent.send_signal(signal.SIGCONT)
-        time.sleep(0.5)
-        agent.send_signal(signal.SIGKILL)  # the host dies: its aircraft are released (host_lost)
+        cfg = lambda: make_config(mode="client", connect=[launch.endpoint(p_sim)])  # noqa: E731
+        with open_session(cfg, 30.0) as zs:
+            ctl = ControlClient(zs, SIM)
+            _wait_info(ctl, lambda i: i["step"] >= 8, "8 steps flown by the heuristic", procs)
+            ctl.call("pause")  # held while the swap process starts (seconds on a loaded machine; 9 s fly the window)
+            swap = _start(["agent", "swap", "--sim-id", SIM, "--connect", launch.endpoint(p_sim), "--host-id", "h1",
+                           "--kind", "nominal"], d / "swap.log")
+            assert swap.wait(60) == 0, (d / "swap.log").read_text()
+            k = ctl.call("resume").step
+            _wait_info(ctl, lambda i: i["step"] >= k + 3, "3 steps flown by the nominal agent", procs)
+            late = ctl.call("info").data["counters"].get("fallback_timeout", 0)
+            agent.send_signal(signal.SIGSTOP)  # the host stalls: its aircraft fall back (reason timeout)
+            _wait_info(ctl, lambda i: i["counters"].get("fallback_timeout", 0) > late, "a timeout fallback", procs)
+            agent.send_signal(signal.SIGCONT)
+            n = _accepted(ctl.call("info").data)
+            _wait_info(ctl, lambda i: _accepted(i) > n, "the host answering again", procs)
+            agent.send_signal(signal.SIGKILL)  # the host dies: its aircraft are released (host_lost)
         agent.wait(10)
         assert sim.wait(90) == 0, (d / "sim.log").read_text()[-3000:]
         assert rec.wait(30) == 0, (d / "record.log").read_text()
@@ -84,6 +116,7 @@ def test_session_recording_holds_the_swap_and_the_fallbacks(session):
     assert "timeout" in reasons, reasons
     assert any(e.data.get("why") == "host_lost" for e in by_kind.get("release", []))
     assert by_kind["info"][-1].data["what"] == "window_end"
+    assert by_kind["info"][-1].data["hosts"]["h1"]["actions_accepted"] > 0  # counted per host too
     presence = [m.unpack() for m in rec.of_kind("host")]
     assert [p["alive"] for p in presence if p["key"].endswith("/host/h1/alive")][-1] is False
 
