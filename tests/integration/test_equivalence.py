@@ -17,7 +17,7 @@ from sim_server.core.simulation import EpisodeSpec, Simulation
 
 from .conftest import FAST
 
-pytestmark = pytest.mark.timeout(60)
+pytestmark = pytest.mark.timeout(180)  # a hang guard: a loaded machine flies the window in 30-80 s
 
 SEED = 3
 
@@ -52,7 +52,7 @@ def fly(harness, tmp_path, hosts: list[tuple[str, str, list[str]]]) -> tuple[lis
         harness.agent(kind, host, *flags)
         if i + 1 < len(hosts):  # claims in this order (the latest claim wins)
             harness.ready(hosts=[host])
-    assert sim.wait(40) == 0, sim.output()
+    assert sim.wait(150) == 0, sim.output()
     doc = json.loads(res.read_text())
     assert doc["counters"].get("fallback_timeout", 0) == 0 and not doc["errors"], doc
     return json.loads(flights.read_text()), doc
