@@ -9,7 +9,7 @@ import argparse
 import sys
 
 from protocol.zenoh_config import add_zenoh_args, check_zenoh_config, endpoints, zenoh_mode
-from sim_server.cli.common import check_output, ident, nonneg_float
+from sim_server.cli.common import check_output, ident, nonneg_float, zenoh_failure
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -62,10 +62,7 @@ def run(args: argparse.Namespace) -> int:
                                      health_file=args.health_file))
         return host.run()
     except zenoh.ZError as e:
-        if isinstance(e, ValueError):  # ConnectFailure: one line naming the endpoint, exit status 2
-            raise
-        print(f"aamcm agent: error: zenoh: {str(e).split(' at /', 1)[0]}", file=sys.stderr)
-        return 1
+        return zenoh_failure("agent", e)
     except ControlError as e:
         print(f"aamcm agent: error: {e} (at {', '.join(connect) or args.zenoh_config})", file=sys.stderr)
         return 1

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 from pathlib import Path
 
 from protocol import is_id
@@ -40,12 +41,17 @@ def seed_int(text: str) -> int:
 
 
 def nonneg_float(text: str) -> float:
+    """argparse type of a finite number >= 0."""
+    return _number(text, lambda v: v >= 0, "a number >= 0")
+
+
+def _number(text: str, ok, must: str) -> float:
     try:
         v = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not (v >= 0 and v != float("inf")):
-        raise argparse.ArgumentTypeError(f"must be a number >= 0, not {text!r}")
+    if not (ok(v) and v != float("inf")):  # nan fails ok()
+        raise argparse.ArgumentTypeError(f"must be {must}, not {text!r}")
     return v
 
 
@@ -87,10 +93,15 @@ def check_scenario(name: str, flag: str = "--scenario") -> str:
 
 
 def positive_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not (v > 0 and v != float("inf")):
-        raise argparse.ArgumentTypeError(f"must be a positive number, not {text!r}")
-    return v
+    """argparse type of a finite number > 0."""
+    return _number(text, lambda v: v > 0, "a positive number")
+
+
+def zenoh_failure(command: str, e: BaseException) -> int:
+    """Say in one line on stderr that zenoh failed in ``aamcm COMMAND``; exit status 1. A
+    :class:`~protocol.zenoh_config.ConnectFailure` (also a ValueError: one line naming the endpoint) is raised
+    again, for the CLI to print with exit status 2."""
+    if isinstance(e, ValueError):
+        raise e
+    print(f"aamcm {command}: error: zenoh: {str(e).split(' at /', 1)[0]}", file=sys.stderr)
+    return 1

@@ -9,7 +9,7 @@ import sys
 from protocol.zenoh_config import add_zenoh_args, check_zenoh_config, config_from_args, endpoints
 from sim_server.core.tasks import TASKS
 
-from .common import energy_range, ident, seed_int
+from .common import energy_range, ident, seed_int, zenoh_failure
 
 VERBS = ("info", "reset", "step", "pause", "resume", "stack", "claim", "release")
 
@@ -83,10 +83,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"aamcm ctl: error: {e}", file=sys.stderr)
         return 1
     except zenoh.ZError as e:
-        if isinstance(e, ValueError):  # ConnectFailure: one line naming the endpoint, exit status 2
-            raise
-        print(f"aamcm ctl: error: zenoh: {e}", file=sys.stderr)
-        return 1
+        return zenoh_failure("ctl", e)
     if not rep.ok:
         print(f"aamcm ctl: {verb}: {rep.error}", file=sys.stderr)
         return 1

@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import sys
 
 from protocol.zenoh_config import add_zenoh_args, check_zenoh_config, config_from_args
 
-from .common import check_output, ident, nonneg_float
+from .common import check_output, ident, nonneg_float, zenoh_failure
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -64,7 +63,4 @@ def run(args: argparse.Namespace) -> int:
                       reconnect_timeout=args.reconnect_timeout or None, connect_timeout=args.timeout or 30.0,
                       health_file=args.health_file)
     except zenoh.ZError as e:
-        if isinstance(e, ValueError):  # ConnectFailure: one line naming the endpoint, exit status 2
-            raise
-        print(f"aamcm record: error: zenoh: {str(e).split(' at /', 1)[0]}", file=sys.stderr)
-        return 1
+        return zenoh_failure("record", e)

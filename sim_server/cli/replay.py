@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import sys
 
 from protocol.zenoh_config import add_zenoh_args, check_zenoh_config, config_from_args
+
+from .common import zenoh_failure
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -53,7 +54,4 @@ def run(args: argparse.Namespace) -> int:
         return replay(rec, cfg, speed=args.speed, new_sim=args.new_sim, prefix=args.prefix, kinds=kinds,
                       wait_s=args.wait, wait_hosts=args.wait_hosts, serve_ctl=not args.no_ctl)
     except zenoh.ZError as e:
-        if isinstance(e, ValueError):  # ConnectFailure: one line naming the endpoint, exit status 2
-            raise
-        print(f"aamcm replay: error: zenoh: {e}", file=sys.stderr)
-        return 1
+        return zenoh_failure("replay", e)

@@ -3,13 +3,21 @@
 from __future__ import annotations
 
 import argparse
-import sys
 
 from protocol.zenoh_config import add_zenoh_args, check_zenoh_config, endpoints, zenoh_mode
 from sim_server.core.tasks import TASKS
 from sim_server.episode import PLACEMENTS
 
-from .common import check_output, check_scenario, energy_range, ident, nonneg_float, positive_float, seed_int
+from .common import (
+    check_output,
+    check_scenario,
+    energy_range,
+    ident,
+    nonneg_float,
+    positive_float,
+    seed_int,
+    zenoh_failure,
+)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -86,7 +94,4 @@ def run(args: argparse.Namespace) -> int:
     try:
         return server.run()
     except zenoh.ZError as e:
-        if isinstance(e, ValueError):  # ConnectFailure: one line naming the endpoint, exit status 2
-            raise
-        print(f"aamcm sim: error: zenoh: {str(e).split(' at /', 1)[0]}", file=sys.stderr)
-        return 1
+        return zenoh_failure("sim", e)
