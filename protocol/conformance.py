@@ -25,7 +25,7 @@ import json
 import math
 import sys
 from collections import Counter
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -282,11 +282,22 @@ def to_jsonable(msg: Any) -> dict:
 # ============================================================================ checks
 
 
+class CheckFailed(Exception):
+    """A conformance check found the implementation wrong (the message says how). Raised, not asserted, so the
+    checks still run under ``python -O``."""
+
+
+def require(ok: bool, message: str) -> None:
+    """Fail the running check with ``message`` unless ``ok``."""
+    if not ok:
+        raise CheckFailed(message)
+
+
 def _run(name: str, fn: Callable[[], str | None]) -> Result:
     try:
         detail = fn()
-    except AssertionError as e:
-        return Result(name, False, str(e) or "assertion failed")
+    except CheckFailed as e:
+        return Result(name, False, str(e))
     except Exception as e:  # a check must report, not crash
         return Result(name, False, f"{type(e).__name__}: {e}")
     return Result(name, True, detail or "")
@@ -300,12 +311,12 @@ def check_roundtrip(enc: Callable[[Any, str], bytes] = encode, dec: Callable[...
         def one(msg: Any = msg) -> str:
             payload = enc(msg, SIM)
             raw = msgpack.unpackb(payload, raw=False)
-            assert isinstance(raw, dict), "payload is not a msgpack map"
-            assert raw.get("v") == SCHEMA_VERSION, f"v={raw.get('v')!r}"
-            assert raw.get("sim") == SIM, f"sim={raw.get('sim')!r}"
-            assert raw.get("kind") == msg.KIND, f"kind={raw.get('kind')!r}"
+            require(isinstance(raw, dict), "payload is not a msgpack map")
+            require(raw.get("v") == SCHEMA_VERSION, f"v={raw.get('v')!r}")
+            require(raw.get("sim") == SIM, f"sim={raw.get('sim')!r}")
+            require(raw.get("kind") == msg.KIND, f"kind={raw.get('kind')!r}")
             back = dec(payload, type(msg), sim=SIM)
-            assert same(msg, back), "decoded message differs"
+            require(same(msg, back), "decoded message differs")
             return f"{len(payload)} bytes"
 
         out.append(_run(f"roundtrip {name}", one))
@@ -321,9 +332,9 @@ def check_rejections(dec: Callable[..., Any] = decode) -> list[Result]:
             try:
                 dec(payload, expect, sim=SIM)
             except ProtocolError as e:
-                assert e.reason == reason, f"rejected as {e.reason!r}, expected {reason!r} ({e.detail})"
+                require(e.reason == reason, f"rejected as {e.reason!r}, expected {reason!r} ({e.detail})")
                 return e.reason
-            raise AssertionError(f"accepted; expected rejection as {reason!r}")
+            raise CheckFailed(f"accepted; expected rejection as {reason!r}")
 
         out.append(_run(f"reject {name}", one))
     return out
@@ -359,10 +370,10 @@ def check_semantic() -> list[Result]:
             try:
                 check_action(a, **kw)
             except ProtocolError as e:
-                assert reason is not None, f"rejected as {e.reason!r}; expected acceptance"
-                assert e.reason == reason, f"rejected as {e.reason!r}, expected {reason!r}"
+                require(reason is not None, f"rejected as {e.reason!r}; expected acceptance")
+                require(e.reason == reason, f"rejected as {e.reason!r}, expected {reason!r}")
                 return e.reason
-            assert reason is None, f"accepted; expected {reason!r}"
+            require(reason is None, f"accepted; expected {reason!r}")
             return "accepted"
 
         out.append(_run(f"semantic {name}", one))
@@ -370,8 +381,8 @@ def check_semantic() -> list[Result]:
     def batch() -> str:
         b = ActionBatch("h1", 12, [Action("AC001", 12, 1, None, "h1"), Action("AC002", 12, 1, None, "h1")])
         ok, bad = check_batch(b, **kw)
-        assert [a.acid for a in ok] == ["AC001"], ok
-        assert [e.reason for e in bad] == ["not_owner"], bad
+        require([a.acid for a in ok] == ["AC001"], f"accepted {[a.acid for a in ok]}, expected ['AC001']")
+        require([e.reason for e in bad] == ["not_owner"], f"rejected as {[e.reason for e in bad]}, expected not_owner")
         return "1 accepted, 1 not_owner"
 
     out.append(_run("semantic batch keeps good actions", batch))
@@ -379,8 +390,9 @@ def check_semantic() -> list[Result]:
     def counter() -> str:
         c = ErrorCounter()
         reports = [c.record(ProtocolError("garbage", "x"), "k") for _ in range(5)]
-        assert c["garbage"] == 5 and c.total == 5
-        assert [r.count for r in reports if r is not None] == [1, 2, 4]
+        require(c["garbage"] == 5 and c.total == 5, f"counted {c['garbage']} (total {c.total}), expected 5")
+        counts = [r.count for r in reports if r is not None]
+        require(counts == [1, 2, 4], f"reported at counts {counts}, expected [1, 2, 4]")
         return "counted 5, reported 1, 2, 4"
 
     out.append(_run("error counter", counter))
@@ -414,7 +426,7 @@ def check_keys() -> list[Result]:
 
         def one(key: str = key, kind: str = kind, ident: str | None = ident, host: str | None = host) -> str:
             p = keys.parse(key)
-            assert p == (SIM, kind, ident, host), f"parse({key!r}) = {p}"
+            require(p == (SIM, kind, ident, host), f"parse({key!r}) = {p}")
             return key
 
         out.append(_run(f"key {kind} {ident or ''}".rstrip(), one))
@@ -422,16 +434,16 @@ def check_keys() -> list[Result]:
     def bad_ids() -> str:
         for bad in ("a/b", "a*", "**", "$x", "a?b", "a#b", "", "a b"):
             try:
-                keys.state(SIM, bad)
+                k.state(bad)
             except ValueError:
                 continue
-            raise AssertionError(f"id {bad!r} accepted")
+            raise CheckFailed(f"id {bad!r} accepted")
         for bad in ("aamcm/conf/ac/*/state", "aamcm/conf/nope", "other/conf/frame", "aamcm/conf/ctl/fly"):
             try:
                 keys.parse(bad)
             except ValueError:
                 continue
-            raise AssertionError(f"key {bad!r} parsed")
+            raise CheckFailed(f"key {bad!r} parsed")
         return "refused"
 
     out.append(_run("key bad ids and keys refused", bad_ids))
@@ -442,11 +454,11 @@ def check_keys() -> list[Result]:
         try:
             decode(encode(st, SIM), key=k.state("AC002"))
         except ProtocolError as e:
-            assert e.reason == "wrong_kind", e.reason
+            require(e.reason == "wrong_kind", f"rejected as {e.reason!r}, expected 'wrong_kind'")
         else:
-            raise AssertionError("state of AC001 accepted on AC002's key")
+            raise CheckFailed("state of AC001 accepted on AC002's key")
         req = decode_request(b"", key=k.ctl("info"), sim=SIM)
-        assert req.verb == "info"
+        require(req.verb == "info", f"decoded verb {req.verb!r} on the info key")
         return "key/message agreement enforced"
 
     out.append(_run("key message agreement", on_key))
@@ -500,27 +512,32 @@ def check_files(paths: Iterable[str | Path], sim: str | None = None) -> list[Res
             try:
                 msg = decode(p.read_bytes(), sim=sim)
             except ProtocolError as e:
-                raise AssertionError(f"rejected: {e}") from None
+                raise CheckFailed(f"rejected: {e}") from None
             return msg.KIND
 
         out.append(_run(f"file {p}", one))
     return out
 
 
-def check_live(sim: str, connect: list[str], seconds: float = 5.0, zenoh_config: str | None = None) -> list[Result]:
-    """Watch ``<p>/<sim>/**`` for ``seconds`` and check every message on its key."""
+def check_live(sim: str, connect: Sequence[str] = (), seconds: float = 5.0, zenoh_config: str | None = None, *,
+               config: Any = None, prefix: str = keys.PREFIX) -> list[Result]:
+    """Watch ``<p>/<sim>/**`` for ``seconds`` and check every message on its key. The session: ``config`` (a
+    ``zenoh.Config``), else a client connecting to ``connect`` (or the ``zenoh_config`` file's mode)."""
     from .zenoh_config import collect, make_config  # zenoh only here: the rest works without it
 
     kinds: Counter[str] = Counter()
     errors = ErrorCounter(throttle=False)
     examples: dict[str, str] = {}
-    cfg = make_config(mode="client" if zenoh_config is None else None, connect=connect, config_file=zenoh_config)
-    for key, payload in collect(cfg, keys.everything(sim), seconds):
+    if config is None:
+        config = make_config(mode="client" if zenoh_config is None else None, connect=connect,
+                             config_file=zenoh_config)
+    everything = keys.Keys(sim, prefix=prefix).everything()
+    for key, payload in collect(config, everything, seconds):
         try:
-            p = keys.parse(key)
+            p = keys.parse(key, prefix=prefix)
             if not keys.KEY_MESSAGE_KINDS[p.kind]:
                 continue
-            msg = decode(payload, sim=sim, key=key)
+            msg = decode(payload, sim=sim, key=key, prefix=prefix)
             kinds[msg.KIND] += 1
         except ProtocolError as e:
             errors.add(e)
@@ -532,24 +549,32 @@ def check_live(sim: str, connect: list[str], seconds: float = 5.0, zenoh_config:
     for reason, n in sorted(errors.snapshot().items()):
         res.append(Result(f"live rejected {reason}", False, f"{n}x, e.g. {examples.get(reason, '')}"))
     if not kinds and not errors.total:
-        res.append(Result("live traffic", False, f"nothing arrived on {keys.everything(sim)} in {seconds} s"))
+        res.append(Result("live traffic", False, f"nothing arrived on {everything} in {seconds} s"))
     return res
 
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m protocol.conformance``: print one line per check; exit 0 when every check passes."""
+    from .zenoh_config import add_zenoh_args, check_zenoh_config, config_from_args  # zenoh only to run it
+
     ap = argparse.ArgumentParser(prog="python -m protocol.conformance", description=__doc__.split("\n")[0])
     ap.add_argument("--write-vectors", metavar="DIR", help="write test vectors for other implementations")
     ap.add_argument("--check", nargs="+", metavar="FILE", help="decode payload files from another encoder")
     ap.add_argument("--sim", default=None, help="with --check: the sim id the files must carry")
     ap.add_argument("--sim-id", default=None, help="live check: the sim to watch")
-    ap.add_argument("--connect", action="append", default=[], metavar="ENDPOINT", help="live check: endpoint")
-    ap.add_argument("--zenoh-config", default=None, metavar="FILE", help="live check: zenoh config file")
+    add_zenoh_args(ap, listen=False, default_mode="client",
+                   connect_help="live check: endpoint of the sim (or a router), e.g. tcp/127.0.0.1:7447 (repeatable)")
     ap.add_argument("--seconds", type=float, default=5.0, help="live check: how long to watch [s]")
     ap.add_argument("-q", "--quiet", action="store_true", help="print failures and the summary only")
     args = ap.parse_args(argv)
     if args.sim_id is not None and not (args.connect or args.zenoh_config):
         print("protocol.conformance: --sim-id needs --connect ENDPOINT or --zenoh-config FILE", file=sys.stderr)
+        return 2
+    try:
+        keys.check_prefix(args.prefix)
+        check_zenoh_config(args)
+    except ValueError as e:
+        print(f"protocol.conformance: {e}", file=sys.stderr)
         return 2
     if args.write_vectors:
         path = write_vectors(args.write_vectors)
@@ -558,7 +583,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.check:
         results += check_files(args.check, args.sim)
     if args.sim_id is not None:
-        results += check_live(args.sim_id, args.connect, args.seconds, args.zenoh_config)
+        results += check_live(args.sim_id, seconds=args.seconds, config=config_from_args(args), prefix=args.prefix)
     if not args.check and args.sim_id is None:
         results += check_all()
     for r in results:

@@ -3,23 +3,20 @@
 from __future__ import annotations
 
 import argparse
-import sys
 
+from protocol.zenoh_config import add_zenoh_args, check_zenoh_config, endpoints, zenoh_mode
 from sim_server.core.tasks import TASKS
 from sim_server.episode import PLACEMENTS
 
 from .common import (
-    add_common_zenoh,
     check_output,
     check_scenario,
-    check_zenoh_config,
-    endpoints,
     energy_range,
     ident,
     nonneg_float,
     positive_float,
     seed_int,
-    zenoh_mode,
+    zenoh_failure,
 )
 
 
@@ -65,12 +62,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--record", default=None, metavar="FILE", help="record every message to an MCAP file")
     p.add_argument("--health-file", default=None, metavar="FILE",
                    help="touch FILE about once a second while serving (for a container healthcheck)")
-    add_common_zenoh(p, listen=True, connect=True, default_mode=None)
+    add_zenoh_args(p)
 
 
 def run(args: argparse.Namespace) -> int:
     import zenoh
 
+    from agent_client.local import server_fallback
     from sim_server.server import ServerOptions, SimServer
 
     listen, connect = endpoints(args.listen), endpoints(args.connect)
@@ -93,11 +91,8 @@ def run(args: argparse.Namespace) -> int:
         exit_at_end=args.exit_at_end, results=args.results, flights=args.flights, start_paused=args.start_paused,
         wait_hosts=args.wait_hosts, wait_hosts_timeout=args.wait_hosts_timeout, per_aircraft=args.per_aircraft,
         record=args.record, health_file=args.health_file, zero_population=args.zero_population)
-    server = SimServer(opts)
+    server = SimServer(opts, fallback_agents=server_fallback)  # the command line wires the agents in
     try:
         return server.run()
     except zenoh.ZError as e:
-        if isinstance(e, ValueError):  # ConnectFailure: one line naming the endpoint, exit status 2
-            raise
-        print(f"aamcm sim: error: zenoh: {str(e).split(' at /', 1)[0]}", file=sys.stderr)
-        return 1
+        return zenoh_failure("sim", e)
