@@ -1,5 +1,4 @@
-"""Ballistic descent of a disabled aircraft, the casualty probability at its impact point, and the
-population penalty of the reward.
+"""Ballistic descent of a disabled aircraft and the casualty probability at its impact point.
 
 Fall model: a point mass m with constant drag area CdA falling in still air of density rho,
 
@@ -35,9 +34,8 @@ Casualty probability (people assumed uniform in the 100 m bin of area A_bin):
 P_p = min(A_c / A_bin, 1) is the chance that one given person of the bin is inside the casualty area;
 P_c = 1 - (1 - P_p)^N is the chance of at least one casualty among the bin's N people.
 
-Population penalty (δT_population of the reward, docs/ground_risk.md#penalty-δt_population):
--log(1 + x/b) / log(1 + 1/b),
-x = P_c * P_p, b = 0.001, in [-1, 0]: 0 when nobody is at risk, -1 at x = 1.
+The population penalty of the reward that this P_c feeds (δT_population) is a reward term of the core:
+``sim_server.core.rewards.population_penalty`` (docs/ground_risk.md#penalty-δt_population).
 """
 
 from __future__ import annotations
@@ -47,8 +45,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim_server.core import kernel as K
-from sim_server.core.kernel import fmax, fmin, jit
+from sim_server.core.plugin_api import fmax, fmin, jit
+from sim_server.core.plugin_api import kernel as K
 
 PERSON_AREA_M2 = 0.36  # [m²] projected area of a standing person (RCC 321)
 VEHICLE_AREA_M2 = 49.0  # [m²] plan area of the vehicle (7 m x 7 m)
@@ -279,14 +277,6 @@ def person_fraction(casualty_area_m2: float, bin_area_m2: float) -> float:
     if not bin_area_m2 > 0:
         raise ValueError(f"bin_area_m2 must be positive, got {bin_area_m2}")
     return min(max(float(casualty_area_m2) / float(bin_area_m2), 0.0), 1.0)
-
-
-def population_penalty(p_c: np.ndarray | float, p_p: np.ndarray | float, b: float = 0.001) -> np.ndarray:
-    """δT_population = -log(1 + x/b) / log(1 + 1/b), x = P_c * P_p clipped to [0, 1]; in [-1, 0]."""
-    if not b > 0:
-        raise ValueError(f"b must be positive, got {b}")
-    x = np.clip(np.asarray(p_c, dtype=float) * np.asarray(p_p, dtype=float), 0.0, 1.0)
-    return -np.log1p(x / b) / math.log1p(1.0 / b)
 
 
 # ====================================================================================== compiled loops

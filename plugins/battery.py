@@ -9,14 +9,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from sim_server.core.errors import StackError
+from sim_server.core.plugin_api import STREAM_BATTERY, StackError
 
 
 def reset(sim) -> None:
-    from sim_server.core.simulation import STREAM_BATTERY
-
     cfg = sim.config
-    for table, episode in zip(sim._tables, sim.episodes, strict=True):
+    for table, episode in zip(sim.flight_tables, sim.episodes, strict=True):
         rng = episode.rng(STREAM_BATTERY)
         n = len(table)
         lo, hi = cfg.battery.life_cycle_factor
@@ -38,7 +36,7 @@ def _fail(sim, args: list[str]) -> str:
     if not sim.state.active[s]:
         raise StackError(f"aircraft {args[0]} is not flying")
     sim.state.fail_t[s] = sim.t
-    sim._update_energy_clock()
+    sim.energy_changed()
     return f"{args[0]}: battery will fail at t={sim.t:.0f} s"
 
 

@@ -19,10 +19,9 @@ from typing import Any
 
 import numpy as np
 
-from sim_server.core import kernel as K
-from sim_server.core import terminal as T
-from sim_server.core.errors import StackError
-from sim_server.core.kernel import jit
+from sim_server.core.plugin_api import StackError, jit
+from sim_server.core.plugin_api import kernel as K
+from sim_server.core.plugin_api import terminal as T
 
 from .ballistic import (
     BallisticConfig,

@@ -7,17 +7,20 @@ from functools import lru_cache
 
 import numpy as np
 
-from sim_server.core.errors import ConfigError, StackError
-from sim_server.core.hazards import KIND_NAMES
+from sim_server.core.plugin_api import (
+    KIND_NAMES,
+    STREAM_HAZARD,
+    ConfigError,
+    StackError,
+    TrafficConfig,
+    demand_matrix,
+)
 
 
 @lru_cache(maxsize=8)
 def traffic_load(scenario, routes, demand_key: float) -> np.ndarray:
     """Per scenario node, the share of nominal flights whose planned route passes over it: each vertiport
     pair's route weighted by its gravity-model demand (weights sum to 1); vertiports themselves get -1."""
-    from sim_server.core.config import TrafficConfig
-    from sim_server.core.traffic import demand_matrix
-
     p = demand_matrix(scenario, TrafficConfig(gravity_distance_km=demand_key))
     w = p * (scenario.vertiport_catchment / scenario.vertiport_catchment.sum())[:, None]
     load = np.zeros(len(scenario.node_ids))
@@ -63,8 +66,6 @@ def network_nodes(scenario) -> np.ndarray:
 
 def place(sim, kind: int, count: int) -> None:
     """Put ``count`` hazards of ``kind`` in every episode, per the configured placement."""
-    from sim_server.core.simulation import STREAM_HAZARD
-
     cfg = sim.config.hazards
     nodes = network_nodes(sim.scenario)
     for b, episode in enumerate(sim.episodes):

@@ -8,10 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from sim_server.core import kernel as K
-from sim_server.core import terminal as T
-from sim_server.core.errors import StackError
-from sim_server.core.hazards import NOFLY
+from sim_server.core.plugin_api import NOFLY, StackError
+from sim_server.core.plugin_api import kernel as K
+from sim_server.core.plugin_api import terminal as T
 
 from . import hazard_placement
 

@@ -96,9 +96,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim_server.core.errors import ConfigError
-from sim_server.core.geo import Projection
-from sim_server.core.kernel import jit
+from sim_server.core.plugin_api import ConfigError, Projection, jit
 
 log = logging.getLogger(__name__)
 

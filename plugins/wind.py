@@ -10,8 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sim_server.core.errors import StackError
-from sim_server.core.geo import KTS_TO_MPS
+from sim_server.core.plugin_api import KTS_TO_MPS, STREAM_WIND, StackError
 
 UPDATE_INTERVAL = 5.0  # [s]
 
@@ -27,8 +26,6 @@ def _data(sim) -> dict:
 
 
 def reset(sim) -> None:
-    from sim_server.core.simulation import STREAM_WIND
-
     cfg = sim.config.wind
     _data(sim)["points"] = []
     sim.wind[:] = 0.0

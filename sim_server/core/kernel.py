@@ -37,6 +37,7 @@ import numba  # noqa: E402
 from . import actions as _actions  # noqa: E402
 from . import features as _features  # noqa: E402
 from . import terminal as _terminal  # noqa: E402
+from .reward_terms import REWARD_TERMS  # noqa: E402
 
 log = logging.getLogger(__name__)
 
@@ -158,6 +159,56 @@ def _check_codes() -> None:
                           f"update them in {__file__} (that also renews the compiled cache)")
 
 
+# ---------------------------------------------------------------------------------------- observation columns
+# Where observe_rows() writes each feature, computed from the feature table (features.py): O_t and V_t, the
+# first FIXED_DIM features, sit at the same columns in every layout; h_t repeats one group per vertiport.
+def _observation_columns() -> dict[str, int]:
+    one, two = _features.observation_layout(1), _features.observation_layout(2)
+    ix = one.index
+    wpt = one.wpt_slice
+    cols = {
+        "OBS_HEADING": ix["heading"], "OBS_ALTITUDE": ix["altitude"], "OBS_ACCEL_H": ix["accel_h"],
+        "OBS_TAS_H": ix["tas_h"], "OBS_ENERGY": ix["energy"], "OBS_ENERGY_RATE": ix["energy_rate"],
+        "OBS_P_CASUALTY": ix["p_casualty"], "OBS_WIND_NORTH": ix["wind_north"], "OBS_WIND_EAST": ix["wind_east"],
+        # waypoint group j (0-based) at WPT_STRIDE * j past these
+        "OBS_WPT_DX": ix["wpt1_dx"], "OBS_WPT_DY": ix["wpt1_dy"], "OBS_WPT_P_HAZARD": ix["wpt1_p_hazard"],
+        "OBS_WPT_DIST_DEST": ix["wpt1_dist_dest"], "WPT_STRIDE": (wpt.stop - wpt.start) // _features.N_WPT,
+        "OBS_DEST_BEARING": ix["dest_bearing"], "OBS_DEST_DIST": ix["dest_dist"],
+        "OBS_DEST_P_HAZARD": ix["dest_p_hazard"],
+        "OBS_RING": ix["ring00_p_hazard"],  # probe j at OBS_RING + j
+        "OBS_OWN_P_HAZARD": ix["own_p_hazard"],
+        # vertiport v's group at OBS_VP + VP_STRIDE * v, its features at these offsets inside the group
+        "OBS_VP": one.vp_slice.start, "VP_STRIDE": int(two.vp_dist[1] - two.vp_dist[0]),
+        "VP_DIST": int(one.vp_dist[0]) - one.vp_slice.start, "VP_BEARING": int(one.vp_bearing[0]) - one.vp_slice.start,
+        "VP_P_HAZARD": int(one.vp_p_hazard[0]) - one.vp_slice.start,
+    }
+    # every column of the table is written exactly once by the pattern above, or the table and this disagree
+    c = cols
+    written = [c[k] for k in ("OBS_HEADING", "OBS_ALTITUDE", "OBS_ACCEL_H", "OBS_TAS_H", "OBS_ENERGY",
+                              "OBS_ENERGY_RATE", "OBS_P_CASUALTY", "OBS_WIND_NORTH", "OBS_WIND_EAST",
+                              "OBS_DEST_BEARING", "OBS_DEST_DIST", "OBS_DEST_P_HAZARD", "OBS_OWN_P_HAZARD")]
+    written += [c[k] + c["WPT_STRIDE"] * w for w in range(_features.N_WPT)
+                for k in ("OBS_WPT_DX", "OBS_WPT_DY", "OBS_WPT_P_HAZARD", "OBS_WPT_DIST_DEST")]
+    written += [c["OBS_RING"] + j for j in range(_features.N_THETA)]
+    written += [c["OBS_VP"] + c["VP_STRIDE"] * v + c[k] for v in range(two.n_vertiports)
+                for k in ("VP_DIST", "VP_BEARING", "VP_P_HAZARD")]
+    if sorted(written) != list(range(two.dim)):
+        raise ImportError("sim_server.core.kernel: the observation columns it writes do not cover the feature "
+                          "table once each; update _observation_columns() to the table's order")
+    return cols
+
+
+OBSERVATION_COLUMNS = _observation_columns()
+(OBS_HEADING, OBS_ALTITUDE, OBS_ACCEL_H, OBS_TAS_H, OBS_ENERGY, OBS_ENERGY_RATE, OBS_P_CASUALTY, OBS_WIND_NORTH,
+ OBS_WIND_EAST, OBS_WPT_DX, OBS_WPT_DY, OBS_WPT_P_HAZARD, OBS_WPT_DIST_DEST, WPT_STRIDE, OBS_DEST_BEARING,
+ OBS_DEST_DIST, OBS_DEST_P_HAZARD, OBS_RING, OBS_OWN_P_HAZARD, OBS_VP, VP_STRIDE, VP_DIST, VP_BEARING,
+ VP_P_HAZARD) = OBSERVATION_COLUMNS.values()
+
+# columns of the reward terms (StepResult.terms), from REWARD_TERMS
+TERM_ENERGY, TERM_HAZARD, TERM_VERTIPORT, TERM_POPULATION, TERM_STEP, TERM_ACTION = (
+    REWARD_TERMS.index(name) for name in ("energy", "hazard", "vertiport", "population", "step", "action"))
+N_TERMS = len(REWARD_TERMS)
+
 DEG2RAD = math.pi / 180.0  # numpy's radians() multiplies by this constant
 RAD2DEG = 180.0 / math.pi  # ... and degrees() by this one
 RAD2DEG_F32 = np.float32(180.0 / np.pi)
@@ -190,6 +241,9 @@ def _sources_stamp() -> str:
         import hashlib
 
         h = hashlib.sha256()
+        # the columns computed from tables declared elsewhere (the feature table, REWARD_TERMS), whatever
+        # file declares them
+        h.update(repr(sorted({**OBSERVATION_COLUMNS, "TERMS": REWARD_TERMS}.items())).encode())
         for path in KERNEL_SOURCES:
             try:
                 with open(path, "rb") as f:
@@ -789,16 +843,21 @@ def spawn(F, I, C, B, route_xy, route_rem, slots, flights, flight_next, origin, 
 
 # ====================================================================================== rewards
 
-# RewardConfig values, in the order of reward_terms()'s ``values`` array
+# The RewardConfig fields of reward_terms()'s ``values`` array, in its order (the constants index it) ...
+REWARD_VALUES = ("energy_depleted", "energy_low", "energy_low_kwh", "hazard_triggered", "hazard_near",
+                 "vertiport_destination", "vertiport_alternate", "delta_p_max", "step", "d_max_m", "action_penalty")
 (RW_ENERGY_DEPLETED, RW_ENERGY_LOW, RW_ENERGY_LOW_KWH, RW_HAZARD_TRIGGERED, RW_HAZARD_NEAR, RW_VP_DESTINATION,
- RW_VP_ALTERNATE, RW_DELTA_P_MAX, RW_STEP, RW_D_MAX, RW_ACTION) = range(11)
-# ... and its switches, in the order of the ``use`` array
-(USE_ENERGY, USE_HAZARD, USE_VERTIPORT, USE_POPULATION, USE_POPULATION_STEP, USE_STEP, USE_ACTION) = range(7)
+ RW_VP_ALTERNATE, RW_DELTA_P_MAX, RW_STEP, RW_D_MAX, RW_ACTION) = range(len(REWARD_VALUES))
+# ... and the switches of the ``use`` array
+REWARD_SWITCHES = ("use_energy", "use_hazard", "use_vertiport", "use_population", "use_population_step", "use_step",
+                   "use_action")
+(USE_ENERGY, USE_HAZARD, USE_VERTIPORT, USE_POPULATION, USE_POPULATION_STEP, USE_STEP, USE_ACTION) = range(
+    len(REWARD_SWITCHES))
 
 
 @jit
 def reward_terms(F, I, C, B, acted, rerouted, vp_xy, values, use, home_value, fall_value, terms, reward):
-    """The reward terms (S, 6) of the step just flown and their sum, added to each slot's return.
+    """The reward terms (S, N_TERMS) of the step just flown and their sum, added to each slot's return.
 
     ``home_value``: the vertiport term of slots that returned to their departure vertiport, and
     ``fall_value``: the population term of slots that ran out of energy (both computed by the caller, for
@@ -862,13 +921,15 @@ def reward_terms(F, I, C, B, acted, rerouted, vp_xy, values, use, home_value, fa
             la = C[LAST_ACTION, s]
             pen = (la >= 0 and la < NO_ACTION) or rerouted[s]
             t5 = values[RW_ACTION] * (1.0 if (pen and a) else 0.0)
-        terms[s, 0] = t0
-        terms[s, 1] = t1
-        terms[s, 2] = t2
-        terms[s, 3] = t3
-        terms[s, 4] = t4
-        terms[s, 5] = t5
-        r = ((((t0 + t1) + t2) + t3) + t4) + t5  # numpy's sum along a row of 6: left to right
+        terms[s, TERM_ENERGY] = t0
+        terms[s, TERM_HAZARD] = t1
+        terms[s, TERM_VERTIPORT] = t2
+        terms[s, TERM_POPULATION] = t3
+        terms[s, TERM_STEP] = t4
+        terms[s, TERM_ACTION] = t5
+        r = terms[s, 0]  # numpy's sum along a row: left to right, in column order
+        for c in range(1, N_TERMS):
+            r = r + terms[s, c]
         reward[s] = r
         F[REWARD_SUM, s] = F[REWARD_SUM, s] + r
 
@@ -1012,9 +1073,6 @@ def observe_rows(F, I, B, route_xy, route_rem, slots, rows, vp_x32, vp_y32, vp_p
     nv = vp_ph.shape[1]
     nv_pad = vp_x32.size  # padded to whole SIMD vectors by the caller
     n_theta = ring_sin.size
-    k_dest = 9 + 4 * N_WPT
-    k_ring = k_dest + 3
-    k_vp = k_dest + 4 + n_theta
     dist = np.empty(nv_pad, np.float32)
     rel = np.empty(nv_pad, np.float32)
     for i in range(slots.size):
@@ -1023,15 +1081,15 @@ def observe_rows(F, I, B, route_xy, route_rem, slots, rows, vp_x32, vp_y32, vp_p
         x = F[X, s]
         y = F[Y, s]
         o = out[rows[i]]
-        o[0] = f32(F[HDG, s])
-        o[1] = F[ALT, s]
-        o[2] = F[ACCEL, s]
-        o[3] = F[TAS, s]
-        o[4] = F[ENERGY, s]
-        o[5] = F[POWER, s] * (1.0 / 3600.0)
-        o[6] = F[P_CASUALTY, s]
-        o[7] = F[WIND_Y, s]
-        o[8] = F[WIND_X, s]
+        o[OBS_HEADING] = f32(F[HDG, s])
+        o[OBS_ALTITUDE] = F[ALT, s]
+        o[OBS_ACCEL_H] = F[ACCEL, s]
+        o[OBS_TAS_H] = F[TAS, s]
+        o[OBS_ENERGY] = F[ENERGY, s]
+        o[OBS_ENERGY_RATE] = F[POWER, s] * (1.0 / 3600.0)
+        o[OBS_P_CASUALTY] = F[P_CASUALTY, s]
+        o[OBS_WIND_NORTH] = F[WIND_Y, s]
+        o[OBS_WIND_EAST] = F[WIND_X, s]
         # next N_WPT route waypoints (the last one repeated past the end of the route)
         last = I[ROUTE_N, s] - 1
         if last < 0:
@@ -1042,19 +1100,21 @@ def observe_rows(F, I, B, route_xy, route_rem, slots, rows, vp_x32, vp_y32, vp_p
                 j = last
             wx = route_xy[s, j, 0]
             wy = route_xy[s, j, 1]
-            o[9 + 4 * w] = wx - x
-            o[10 + 4 * w] = wy - y
-            o[11 + 4 * w] = field_at(hz_xy, hz_sigma, on, kind, -1, cols, b, wx, wy)
-            o[12 + 4 * w] = route_rem[s, j]
+            g = WPT_STRIDE * w
+            o[OBS_WPT_DX + g] = wx - x
+            o[OBS_WPT_DY + g] = wy - y
+            o[OBS_WPT_P_HAZARD + g] = field_at(hz_xy, hz_sigma, on, kind, -1, cols, b, wx, wy)
+            o[OBS_WPT_DIST_DEST + g] = route_rem[s, j]
         # the ring (absolute bearings 0, 18, ... deg) and ownship
         if cols.size and _near(hz_xy, hz_sigma, on, kind, -1, cols, b, x, y, r_field, cutoff_sigmas):
             for j in range(n_theta):
-                o[k_ring + j] = field_at(hz_xy, hz_sigma, on, kind, -1, cols, b, x + r_field * ring_sin[j],
-                                         y + r_field * ring_cos[j])
-            o[k_ring + n_theta] = field_at(hz_xy, hz_sigma, on, kind, -1, cols, b, x, y)
+                o[OBS_RING + j] = field_at(hz_xy, hz_sigma, on, kind, -1, cols, b, x + r_field * ring_sin[j],
+                                           y + r_field * ring_cos[j])
+            o[OBS_OWN_P_HAZARD] = field_at(hz_xy, hz_sigma, on, kind, -1, cols, b, x, y)
         else:
-            for j in range(n_theta + 1):
-                o[k_ring + j] = 0.0
+            for j in range(n_theta):
+                o[OBS_RING + j] = 0.0
+            o[OBS_OWN_P_HAZARD] = 0.0
         # every vertiport: distance, bearing relative to the heading (clockwise, straight from the heading
         # vector: no modulo), P_H; the target's again in V_t
         x32 = f32(x)
@@ -1068,13 +1128,14 @@ def observe_rows(F, I, B, route_xy, route_rem, slots, rows, vp_x32, vp_y32, vp_p
             rel[v] = f32(atan2_bearing(np.float64(hy * dxv - hx * dyv), np.float64(hx * dxv + hy * dyv))) \
                 * RAD2DEG_F32
         for v in range(nv):
-            o[k_vp + 3 * v] = dist[v]
-            o[k_vp + 3 * v + 1] = rel[v]
-            o[k_vp + 3 * v + 2] = vp_ph[b, v]
+            g = OBS_VP + VP_STRIDE * v
+            o[g + VP_DIST] = dist[v]
+            o[g + VP_BEARING] = rel[v]
+            o[g + VP_P_HAZARD] = vp_ph[b, v]
         tgt = I[TARGET, s]
-        o[k_dest] = rel[tgt]
-        o[k_dest + 1] = dist[tgt]
-        o[k_dest + 2] = vp_ph[b, tgt]
+        o[OBS_DEST_BEARING] = rel[tgt]
+        o[OBS_DEST_DIST] = dist[tgt]
+        o[OBS_DEST_P_HAZARD] = vp_ph[b, tgt]
 
 
 _check_codes()

@@ -22,11 +22,14 @@ from . import kernel as K
 from . import terminal as T
 from .actions import N_ACTIONS, TURN_DEG, UNSET, Reroute
 from .config import SimConfig
+from .episodes import STREAM_BATTERY, STREAM_DRAWS, STREAM_HAZARD, STREAM_TRAFFIC, STREAM_WIND, EpisodeSpec
 from .errors import ActionError, ConfigError
 from .features import N_THETA, observation_layout
 from .hazards import FIELD_CUTOFF_SIGMA, HazardSet, straight_path_hazard
 from .metrics import FlightLog
+from .plugin_api import load_plugins
 from .reward_terms import REWARD_TERMS
+from .rewards import population_penalty
 from .routes import path_geometry, route_table
 from .scenario import Scenario
 from .state import MODE_ROUTE, SlotState
@@ -35,20 +38,9 @@ from .vehicles import ACCEL_MPS2, TURN_RATE_DEG_S, VMAX_MPS, VMIN_MPS
 
 log = logging.getLogger(__name__)
 
-# Independent random streams of an episode, so that switching one model on never shifts another's draws.
-STREAM_TRAFFIC, STREAM_HAZARD, STREAM_WIND, STREAM_BATTERY, STREAM_DRAWS = range(5)
-
-
-
-@dataclass(frozen=True)
-class EpisodeSpec:
-    """What makes one episode: the run's seed and the traffic day."""
-
-    seed: int = 0
-    day: int = 0
-
-    def rng(self, stream: int) -> np.random.Generator:
-        return np.random.default_rng(np.random.SeedSequence([int(self.seed), int(self.day), stream]))
+# EpisodeSpec and the random streams live in .episodes (plugins draw from them too); re-exported here
+__all__ = ["Simulation", "StepResult", "EpisodeSpec", "STREAM_TRAFFIC", "STREAM_HAZARD", "STREAM_WIND",
+           "STREAM_BATTERY", "STREAM_DRAWS"]
 
 
 @dataclass
@@ -72,8 +64,6 @@ class Simulation:
         scenario: Scenario | None = None,
         episodes: Sequence[EpisodeSpec] | None = None,
     ) -> None:
-        from plugins import load_plugins  # plugins import the core, so import them late
-
         if scenario is None:
             from .scenario import load_scenario
 
@@ -112,11 +102,8 @@ class Simulation:
         ang = np.radians(np.arange(N_THETA) * (360.0 / N_THETA))
         self._ring_sin, self._ring_cos = np.sin(ang), np.cos(ang)
         rc = config.reward
-        self._reward_values = np.array([rc.energy_depleted, rc.energy_low, rc.energy_low_kwh, rc.hazard_triggered,
-                                        rc.hazard_near, rc.vertiport_destination, rc.vertiport_alternate,
-                                        rc.delta_p_max, rc.step, rc.d_max_m, rc.action_penalty])
-        self._reward_use = np.array([rc.use_energy, rc.use_hazard, rc.use_vertiport, rc.use_population,
-                                     rc.use_population_step, rc.use_step, rc.use_action])
+        self._reward_values = np.array([getattr(rc, name) for name in K.REWARD_VALUES])
+        self._reward_use = np.array([getattr(rc, name) for name in K.REWARD_SWITCHES])
         self.commands = self._collect_commands()
         self.reset(episodes or [EpisodeSpec()])
 
@@ -156,7 +143,7 @@ class Simulation:
         # traffic: one table for all episodes, rows of episode b at offsets[b]:offsets[b+1]
         tables = [generate_flights(self.scenario, self.routes, cfg.traffic, cfg.energy, e.rng(STREAM_TRAFFIC))
                   for e in self.episodes]
-        self._tables = tables
+        self._tables = tuple(tables)
         for p in self.plugins:
             if p.reset is not None:
                 p.reset(self)
@@ -164,7 +151,7 @@ class Simulation:
         self._track = (np.zeros((self.horizon_k + 1, self.state.n, 2), dtype=np.float32)
                        if cfg.record_tracks else None)
         self._spawn_due()
-        self._after_spawn(self.state.active.copy())
+        self._spawned(np.flatnonzero(self.state.active))
         self._record_track()
 
     def _build_flights(self, tables: list[FlightTable]) -> None:
@@ -227,20 +214,29 @@ class Simulation:
     def active_slots(self) -> np.ndarray:
         return np.flatnonzero(self.state.active)
 
-    def _set_route(self, s: np.ndarray, xy: np.ndarray, rem: np.ndarray, n: np.ndarray) -> None:
+    def set_route(self, s: int, waypoints_xy: np.ndarray) -> None:
+        """Fly slot ``s`` along ``waypoints_xy`` (K, 2) [m] from where it is now: the route arrays are
+        replaced and the first waypoint becomes the one flown to (target vertiport and mode are left as
+        they are). Raises ValueError when the route holds more than ``state.route_capacity`` points."""
         st = self.state
-        st.route_xy[s] = 0.0
-        st.route_rem[s] = 0.0
-        w = xy.shape[1]
-        st.route_xy[s, :w] = xy
-        st.route_rem[s, :w] = rem
-        st.route_n[s] = n
-        st.route_i[s] = 0
-        st.leg_from_x[s] = st.x[s]
-        st.leg_from_y[s] = st.y[s]
-        self._sync_waypoint(s)
+        pts = np.asarray(waypoints_xy, dtype=float).reshape(-1, 2)
+        if len(pts) > st.route_capacity:
+            raise ValueError(f"route of {len(pts)} waypoints exceeds capacity {st.route_capacity}")
+        rem, _ = path_geometry(pts)
+        idx = np.array([s])
+        st.route_xy[idx] = 0.0
+        st.route_rem[idx] = 0.0
+        st.route_xy[idx, :len(pts)] = pts[None]
+        st.route_rem[idx, :len(pts)] = rem[None]
+        st.route_n[idx] = np.array([len(pts)])
+        st.route_i[idx] = 0
+        st.leg_from_x[idx] = st.x[idx]
+        st.leg_from_y[idx] = st.y[idx]
+        self.route_changed(idx)
 
-    def _sync_waypoint(self, s: np.ndarray) -> None:
+    def route_changed(self, s: np.ndarray | int) -> None:
+        """Call after writing the route arrays (``route_xy``, ``route_n``, ``route_i``) of slots ``s``
+        (indices or a mask): the waypoint being flown to is taken from them again."""
         st = self.state
         K.sync_waypoint(st.f, st.i, st.route_xy, _slots(s))
 
@@ -283,11 +279,20 @@ class Simulation:
                 r.xy, r.remaining, r.n, self.t, self.k, float(self.config.dt_s),
                 float(self.config.energy.base_power_kw))
 
-    def _update_energy_clock(self) -> None:
-        """Earliest battery failure and earliest depletion of the flying aircraft, so that the physics
-        step checks energy only when one is due (energy falls linearly, so the time is exact)."""
+    def energy_changed(self) -> None:
+        """Call after writing ``energy``, ``power`` or ``fail_t`` of flying slots outside the step (a
+        plugin's command, a test). The core keeps the earliest battery failure and the earliest depletion
+        of the flying aircraft, so that the physics step checks energy only when one is due (energy falls
+        linearly, so the time is exact); this computes them again."""
         st = self.state
         K.energy_clock(st.f, st.b, self._clock, float(self.config.dt_s))
+
+    @property
+    def flight_tables(self) -> tuple[FlightTable, ...]:
+        """The per-episode flight tables of the current reset, before they are joined into ``flights``.
+        A plugin's reset hook may fill columns of them (the battery plugin draws ``life_cycle`` and
+        ``fail_after_s``); written after the reset hooks ran, they change nothing."""
+        return self._tables
 
     @property
     def windy(self) -> bool:
@@ -297,13 +302,17 @@ class Simulation:
         """Plugins call this after writing the per-slot wind arrays."""
         self._windy = bool(np.any(self.state.wind_x) or np.any(self.state.wind_y))
 
-    def _after_spawn(self, mask: np.ndarray) -> None:
-        """Flights in ``mask`` just departed: new energy clock, plugins' spawn hooks."""
-        self._spawned(np.flatnonzero(mask))
+    def aircraft_created(self, s: np.ndarray | int) -> None:
+        """Slots ``s`` (indices or a mask) began flying outside the traffic day (the stack's CRE, after
+        writing their state): the energy clock, the plugins' spawn hooks and the slots' first track point
+        follow, as for a departure inside the step. The caller also calls :meth:`invalidate_observation`."""
+        self._spawned(_slots(s))
+        self._record_track()
 
     def _spawned(self, s: np.ndarray) -> None:
+        """Flights in slots ``s`` just departed: new energy clock, plugins' spawn hooks."""
         if len(s):
-            self._update_energy_clock()
+            self.energy_changed()
             for p in self._spawn_hooks:
                 p.spawn(self, s)
 
@@ -347,9 +356,8 @@ class Simulation:
             pts = np.vstack([pts, vp])
         if len(pts) > st.route_capacity:
             raise ActionError(f"reroute has {len(pts)} waypoints, capacity is {st.route_capacity}")
-        rem, _ = path_geometry(pts)
+        self.set_route(s, pts)
         idx = np.array([s])
-        self._set_route(idx, pts[None], rem[None], np.array([len(pts)]))
         self.set_target(idx, r.vertiport)
         st.mode[s] = MODE_ROUTE
         st.n_actions[s] += 1
@@ -385,7 +393,7 @@ class Simulation:
             if status == K.ARRIVED:
                 resume = True  # the rest of substep j: the energy check
             else:
-                self._update_energy_clock()
+                self.energy_changed()
                 resume = False
                 j += 1
 
@@ -469,8 +477,8 @@ class Simulation:
 
     # ------------------------------------------------------------------ reward
     def _rewards(self, acted: np.ndarray, term: np.ndarray, ended: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The reward terms (S, 6) of the step and their sums (S,), added to each slot's return. ``term``:
-        the terminal codes of the step, ``ended``: the slots that have one."""
+        """The reward terms (S, len(REWARD_TERMS)) of the step and their sums (S,), added to each slot's return.
+        ``term``: the terminal codes of the step, ``ended``: the slots that have one."""
         rc = self.config.reward
         st = self.state
         n = st.n
@@ -483,8 +491,6 @@ class Simulation:
                 home_value[home] = self._return_home_reward(home)
             dep = ended[codes == T.OUT_OF_ENERGY] if rc.use_population else ended[:0]
             if len(dep):
-                from plugins.ballistic import population_penalty
-
                 fall_value = np.zeros(n)
                 fall_value[dep] = population_penalty(st.p_casualty[dep], st.p_people[dep], rc.population_b)
         terms = np.empty((n, len(REWARD_TERMS)))
@@ -514,6 +520,11 @@ class Simulation:
         return np.sqrt(ex * ex + ey * ey)
 
     # ------------------------------------------------------------------ observation
+    def invalidate_observation(self) -> None:
+        """The state changed outside :meth:`step` (a stack command, a recorder replaying one): the next
+        :meth:`observe` builds the observation again instead of returning the one cached since the step."""
+        self._obs = None
+
     def observe(self) -> np.ndarray:
         """The raw observation (S, obs_dim) float32 of every slot (rows of idle slots are meaningless); obs_dim
         is 128 on nyc, 41 + 3 per vertiport in general (``self.obs_layout``)."""

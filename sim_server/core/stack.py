@@ -17,7 +17,6 @@ import numpy as np
 
 from .errors import StackError
 from .geo import FT_TO_M, KTS_TO_MPS
-from .routes import path_geometry
 from .state import MODE_HEADING, MODE_ROUTE
 from .vehicles import ACCEL_MPS2, TURN_RATE_DEG_S, TYPE_NAMES, VMAX_MPS, VMIN_MPS
 
@@ -110,12 +109,11 @@ def _cre(sim, args):
     sim.set_turn_limits(np.array([s]))
     st.route_xy[s, 0] = sim.vp_xy[near]
     st.route_n[s] = 1
-    sim._sync_waypoint(np.array([s]))
+    sim.route_changed(np.array([s]))
     st.t_spawn[s] = sim.t
     st.k_spawn[s] = sim.k
-    sim._obs = None
-    sim._after_spawn(np.eye(1, st.n, s, dtype=bool)[0])
-    sim._record_track()  # its first track point is where it was created
+    sim.invalidate_observation()
+    sim.aircraft_created(np.array([s]))  # its first track point is where it was created
     return f"{acid} created"
 
 
@@ -126,7 +124,7 @@ def _del(sim, args):
     st.active[s] = False
     st.flight[s] = -1
     st.next_flight[s] = -1
-    sim._obs = None
+    sim.invalidate_observation()
     return f"{args[0]} deleted (no flight record)"
 
 
@@ -176,11 +174,10 @@ def _install(sim, s: int, pts: np.ndarray, vp: int) -> None:
     st = sim.state
     if len(pts) > st.route_capacity:
         raise StackError(f"route of {len(pts)} waypoints exceeds capacity {st.route_capacity}")
-    rem, _ = path_geometry(pts)
-    sim._set_route(np.array([s]), pts[None], rem[None], np.array([len(pts)]))
+    sim.set_route(s, pts)
     sim.set_target(s, vp)
     st.mode[s] = MODE_ROUTE
-    sim._obs = None
+    sim.invalidate_observation()
 
 
 def _addwpt(sim, args):

@@ -249,7 +249,7 @@ def synthetic_episode(
             r = sim.stack(cmd)
             yield ev("stack", command=cmd, ok=bool(r.ok), message=r.message)
             if r.ok:
-                sim._obs = None
+                sim.invalidate_observation()
         fr, slots = fb.build()
         fr.owners = [host] * len(fr.acids)
         yield keys.frame(), encode(fr, sim_id, check=False), fr.t

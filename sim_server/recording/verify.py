@@ -518,7 +518,7 @@ class Verifier:
             self._close_segment(keep=True)
         r = seg.sim.stack(cmd)
         if r.ok:
-            seg.sim._obs = None  # as the server does: the next observation sees the command's effect
+            seg.sim.invalidate_observation()  # as the server does: the next observation sees the command's effect
         self.result.stack_commands += 1
         rec_ok = e.data.get("ok")
         if isinstance(rec_ok, bool) and rec_ok != r.ok:

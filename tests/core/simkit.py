@@ -62,8 +62,8 @@ def park(sim: Simulation, s: int = 0, *, x: float = OPEN_XY[0], y: float = OPEN_
         st.destination[s] = destination
         sim.set_target(np.array([s]), destination)
     st.leg_from_x[s], st.leg_from_y[s] = x, y
-    sim._update_energy_clock()
-    sim._obs = None
+    sim.energy_changed()
+    sim.invalidate_observation()
     sim._record_track()
 
 

@@ -156,7 +156,7 @@ def test_ring_peaks_at_the_probe_nearest_a_hazard(bearing_idx: int, hdg: float) 
     sim = _constructed(hdg=hdg)
     b = math.radians(bearing_idx * 18.0 + 4.0)  # 4 deg off the probe
     sim.hazards.add(0, NOFLY, OPEN_XY[0] + 500.0 * math.sin(b), OPEN_XY[1] + 500.0 * math.cos(b), SIGMA)
-    sim._obs = None
+    sim.invalidate_observation()
     o = sim.observe()[0]
     ring = o[RING]
     assert int(np.argmax(ring)) == bearing_idx
@@ -171,7 +171,7 @@ def test_ring_peaks_at_the_probe_nearest_a_hazard(bearing_idx: int, hdg: float) 
 def test_ring_probe_on_a_hazard_centre_reads_one() -> None:
     sim = _constructed()
     sim.hazards.add(0, LOSS_OF_CONTROL, OPEN_XY[0] + 500.0, OPEN_XY[1], SIGMA)  # due east: probe 5 (90 deg)
-    sim._obs = None
+    sim.invalidate_observation()
     ring = sim.observe()[0][RING]
     assert int(np.argmax(ring)) == 5 and ring[5] == pytest.approx(1.0)
     chord = 2 * 500.0 * math.sin(math.radians(9.0))  # the neighbours, 18 deg of arc away
@@ -184,7 +184,7 @@ def test_waypoint_features() -> None:
     pts = np.array([[x + 1000.0, y + 2000.0], [x + 1000.0, y + 6000.0]])
     sim.reroute(0, Reroute(JFK, pts))
     sim.hazards.add(0, LOSS_OF_CONTROL, *pts[0], SIGMA)
-    sim._obs = None
+    sim.invalidate_observation()
     st = sim.state
     assert st.mode[0] == MODE_ROUTE and st.route_n[0] == 3
     o = sim.observe()[0]
@@ -197,8 +197,8 @@ def test_waypoint_features() -> None:
     assert o[INDEX["wpt2_dist_dest"]] == pytest.approx(legs[1], rel=1e-6)
     # on the last waypoint (the vertiport) both tokens show it: the last one is repeated
     st.route_i[0] = 2
-    sim._sync_waypoint(np.array([0]))
-    sim._obs = None
+    sim.route_changed(np.array([0]))
+    sim.invalidate_observation()
     o = sim.observe()[0]
     assert o[INDEX["wpt1_dx"]] == o[INDEX["wpt2_dx"]] == pytest.approx(sim.vp_xy[JFK, 0] - x, rel=1e-6)
     assert o[INDEX["wpt1_dist_dest"]] == o[INDEX["wpt2_dist_dest"]] == 0.0
@@ -207,7 +207,7 @@ def test_waypoint_features() -> None:
 def test_hazard_at_the_destination() -> None:
     sim = _constructed()
     sim.hazards.add(0, NOFLY, *sim.vp_xy[JFK], SIGMA)
-    sim._obs = None
+    sim.invalidate_observation()
     o = sim.observe()[0]
     assert o[INDEX["dest_p_hazard"]] == 1.0
     assert o[INDEX["vp03_p_hazard"]] == 1.0

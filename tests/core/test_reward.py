@@ -10,12 +10,13 @@ import math
 import numpy as np
 import pytest
 
-from plugins.ballistic import BallisticConfig, population_penalty
+from plugins.ballistic import BallisticConfig
 from sim_server.core import terminal as T
 from sim_server.core.actions import NO_ACTION, USE_ROUTE, Reroute
 from sim_server.core.config import RewardConfig
 from sim_server.core.hazards import LOSS_OF_CONTROL, NOFLY
 from sim_server.core.metrics import flight_records
+from sim_server.core.rewards import population_penalty
 from sim_server.core.simulation import REWARD_TERMS
 from tests.core.simkit import OPEN_XY, make_sim, park, run_until_end, step, toward
 
@@ -216,6 +217,7 @@ def test_population_penalty_bounds() -> None:
     xs = np.linspace(0, 1, 11)
     v = population_penalty(xs, 1.0)
     assert np.all(np.diff(v) < 0) and np.all((v >= -1) & (v <= 0))
+    assert float(population_penalty(0.5, 0.01)) == pytest.approx(-math.log(1 + 0.005 / 0.001) / math.log(1001))
 
 
 def test_population_term_only_on_depletion_and_only_in_t5() -> None:

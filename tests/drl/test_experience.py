@@ -46,7 +46,7 @@ def test_same_step_departure_is_done_with_zero_next_obs() -> None:
     nxt = int(sim.state.next_flight[s])
     sim.flights.departure_s[nxt] = 0.0  # due at once
     sim.state.energy[s] = 1e-12  # and the current flight ends this step
-    sim._update_energy_clock()
+    sim.energy_changed()
     sb = st.step(np.full(len(st.slots), NO_ACTION))
     i = int(np.flatnonzero(sb.slots == s)[0])
     assert sb.terminal[i] == OUT_OF_ENERGY and sb.done[i] and not sb.truncated[i]

@@ -1,4 +1,4 @@
-"""Ballistic descent table, casualty probability and the population penalty."""
+"""Ballistic descent table and casualty probability."""
 
 from __future__ import annotations
 
@@ -12,7 +12,6 @@ from plugins.ballistic import (
     BallisticTable,
     casualty_probability,
     direct_fall,
-    population_penalty,
     rcc321_casualty_area,
 )
 
@@ -147,16 +146,3 @@ def test_casualty_probability():
     # scalars and negative counts
     p_c, p_p = casualty_probability(-3.0, a_c, a_bin)
     assert float(p_c) == 0.0 and np.ndim(p_c) == 0
-
-
-def test_population_penalty():
-    assert float(population_penalty(0.0, 0.5)) == 0.0
-    assert float(population_penalty(1.0, 1.0)) == pytest.approx(-1.0)
-    x = np.linspace(0.0, 1.0, 201)
-    pen = population_penalty(x, np.ones_like(x))
-    assert np.all(np.diff(pen) < 0)
-    assert np.all((pen >= -1.0) & (pen <= 0.0))
-    b = 0.001
-    assert float(population_penalty(0.5, 0.01)) == pytest.approx(
-        -math.log(1 + 0.005 / b) / math.log(1 + 1 / b)
-    )

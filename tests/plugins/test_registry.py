@@ -7,7 +7,7 @@ import types
 
 import pytest
 
-import plugins
+from sim_server.core import plugin_api as plugins
 from sim_server.core.errors import ConfigError
 from sim_server.core.simulation import Simulation
 from sim_server.core.tasks import task_config
