@@ -16,9 +16,10 @@ the last bit, which is why the core's numerics version (:data:`NUMERICS`) was ra
 Compiled once: ``cache=True`` writes the machine code next to this file (``__pycache__/*.nbi|*.nbc``), or,
 when that folder is read-only, to numba's per-user cache (``~/.cache/numba``); ``NUMBA_CACHE_DIR`` picks
 another folder. When no cache folder is writable at all the kernels are compiled in memory at every start
-(a warning says so). The cache is keyed on this file (its source and timestamp) only, so every constant
+(a warning says so). numba keys the cache on this file (its source and timestamp) only, so every constant
 the kernels bake in — the slot layout, mode, action and terminal codes — is declared here or checked here
-against its home module at import.
+against its home module at import; the observation and reward-term columns, computed here from the feature
+table and REWARD_TERMS, are added to the key (:func:`_sources_stamp`).
 """
 
 from __future__ import annotations
