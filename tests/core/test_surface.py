@@ -1,7 +1,7 @@
 """The core's public surface (docs/design.md, "The core's public surface"), checked on the source: outside
 the core (and in its stack, a user like the plugins) nobody touches a private member of a Simulation, the
 plugins import the core only through ``sim_server.core.plugin_api`` and use only the Simulation members it
-names, and the core imports no plugin."""
+names. (That the core imports no plugin is the ``core-pure`` import contract, tests/test_layers.py.)"""
 
 from __future__ import annotations
 
@@ -106,12 +106,6 @@ def test_plugins_import_the_core_only_through_its_plugin_api() -> None:
            for line, mod in _imports(p)
            if mod.split(".")[0] in ("sim_server", "agent_client") and mod != "sim_server.core.plugin_api"]
     assert not bad, "plugins import from the core only sim_server.core.plugin_api:\n" + "\n".join(bad)
-
-
-def test_the_core_imports_no_plugin() -> None:
-    bad = [f"{p.relative_to(ROOT)}:{line}: {mod}" for p in _modules([CORE]) for line, mod in _imports(p)
-           if mod.split(".")[0] == "plugins"]
-    assert not bad, "the core loads plugins by name (plugin_api), it never imports them:\n" + "\n".join(bad)
 
 
 def test_plugins_use_only_the_simulation_surface_and_it_exists() -> None:
