@@ -188,7 +188,7 @@ def synthetic_episode(
             r = sim.stack(cmd)
             yield out(events.stack_event(sim, cmd, r.ok, r.message))
             if r.ok:
-                sim._obs = None
+                sim.invalidate_observation()
         fr, slots = fb.build()
         fr.owners = [host] * len(fr.acids)
         fr.episode = EPISODE
