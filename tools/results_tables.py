@@ -17,9 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-STATES = ("destination", "alternate_vertiport", "departure_vertiport", "loss_of_control", "no_fly",
-          "out_of_energy", "window_end")
-REACHED = ("destination", "alternate_vertiport", "departure_vertiport")
+from sim_server.core.terminal import LOSS_OF_CONTROL, REACHED_VERTIPORT, TERMINAL_STATES
+from sim_server.summary import bootstrap_difference
+
 PAPER = {"nominal": "46.2", "heuristic": "76.1 ± 6.07", "sacd-a": "95.2 ± 1.08", "d2mav-a": "91.6 ± 1.29"}
 
 
@@ -32,25 +32,21 @@ def diff(iv: dict) -> str:
     return f"{100 * iv['mean']:+.1f} [{100 * iv['lo']:+.1f}, {100 * iv['hi']:+.1f}]"
 
 
-def _day_columns(counts: list[list[int]], states: list[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _day_columns(counts: list[list[int]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per-day terminal counts -> per-flight (day, reached, loss of control) columns. The paired bootstrap
     depends on per-day sums only, so this gives exactly what eval computes from its per-flight columns."""
     c = np.asarray(counts, dtype=np.int64)
     days = np.repeat(np.repeat(np.arange(len(c)), c.shape[1]), c.ravel())
     state = np.tile(np.arange(c.shape[1]), len(c)).repeat(c.ravel())
-    reached = np.isin(state, [states.index(x) for x in REACHED])
-    return days, reached, state == states.index("loss_of_control")
+    # the columns of per_day_terminal_counts are the terminal codes, in TERMINAL_STATES order
+    return days, np.isin(state, REACHED_VERTIPORT), state == LOSS_OF_CONTROL
 
 
 def paired(doc_a: dict, a: str, doc_b: dict, b: str) -> tuple[dict, dict]:
     """Paired differences a − b (reached, loss of control) of two agents flown on the same days, possibly in
     two runs of the same block, from their per-day terminal counts (same bootstrap as ``aamcm eval``)."""
-    from sim_server.core.terminal import TERMINAL_STATES
-    from sim_server.summary import bootstrap_difference
-
-    states = list(TERMINAL_STATES)
-    da, ra, la = _day_columns(doc_a["per_day_terminal_counts"][a], states)
-    db, rb, lb = _day_columns(doc_b["per_day_terminal_counts"][b], states)
+    da, ra, la = _day_columns(doc_a["per_day_terminal_counts"][a])
+    db, rb, lb = _day_columns(doc_b["per_day_terminal_counts"][b])
     n = int(doc_a.get("n_boot", 1000))
     return bootstrap_difference(ra, da, rb, db, n_boot=n), bootstrap_difference(la, da, lb, db, n_boot=n)
 
@@ -98,7 +94,7 @@ def block_tables(dirs: list[Path]) -> str:
            "", "| | " + " | ".join(f"`{a}`" for a in order) + " |", "|---" * (len(order) + 1) + "|"]
     out.append("| **reached a vertiport** | " + " | ".join(f"**{pct(agents[a]['reached_vertiport'])}**"
                                                         for a in order) + " |")
-    for s in STATES:
+    for s in TERMINAL_STATES:
         out.append(f"| {s.replace('_', ' ')} | " + " | ".join(pct(agents[a]["terminal"][s]) for a in order) + " |")
     out.append("| flights | " + " | ".join(f"{agents[a]['flights']:,}" for a in order) + " |")
     out.append("| contingency actions / flight | " + " | ".join(f"{agents[a]['actions_per_flight']:.2f}"
