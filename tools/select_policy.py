@@ -4,7 +4,8 @@ Each training run keeps the ``best.pt`` of its own short validation (the first `
 the validation stream). To choose *between* runs without touching the held-out evaluation days, this
 tool flies every candidate on a later stretch of the validation stream (default: 20 days from
 2,000,100, which no run's ``--eval-days`` reaches) with the evaluation's static field, and prints the
-reached-vertiport and loss-of-control fractions with the paired difference against the first candidate.
+reached-vertiport and loss-of-control fractions with the paired difference against the first candidate
+(the bootstrap over days of ``aamcm eval``, ``sim_server.summary``).
 
     python tools/select_policy.py --task T5 d2mav-a:runs/a/T5/best.pt d2mav-a:runs/b/T5/best.pt
 
@@ -23,21 +24,17 @@ import numpy as np
 
 from agent_client.cli.eval import run_chunk
 from sim_server.core.days import EVALUATION_START, STREAM_SIZE, VALIDATION_START
-from sim_server.core.terminal import CODE, REACHED_VERTIPORT
+from sim_server.core.terminal import LOSS_OF_CONTROL, REACHED_VERTIPORT
 from sim_server.episode import parse_energy
+from sim_server.summary import bootstrap_difference, bootstrap_interval
 
 SELECTION_OFFSET = 100  # past any run's --eval-days, so no candidate was chosen on these days
 
 
-def per_day(result: dict, days: list[int]) -> tuple[np.ndarray, np.ndarray]:
-    """Per-day fractions (reached a vertiport, loss of control) of one candidate's flights."""
-    reached_codes = list(REACHED_VERTIPORT)  # terminal codes
-    reached, loc = [], []
-    for d in days:
-        term = result["terminal"][result["day"] == d]
-        reached.append(np.isin(term, reached_codes).mean())
-        loc.append((term == CODE["loss_of_control"]).mean())
-    return np.asarray(reached), np.asarray(loc)
+def columns(result: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-flight (day, reached a vertiport, loss of control) of one candidate's chunk."""
+    term = result["terminal"]
+    return result["day"], np.isin(term, REACHED_VERTIPORT), term == LOSS_OF_CONTROL
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -61,19 +58,18 @@ def main(argv: list[str] | None = None) -> int:
              "energy": parse_energy(a.energy), "window_h": None} for i, c in enumerate(a.candidates)]
     with ProcessPoolExecutor(a.workers, mp_context=get_context("spawn")) as pool:
         results = list(pool.map(run_chunk, jobs))
-    base_reached = None
+    cols = [columns(r) for r in results]
+    first_day, first_reached, _ = cols[0]
     scores = []
-    for c, r in zip(a.candidates, results, strict=True):
-        reached, loc = per_day(r, days)
-        if base_reached is None:
-            base_reached = reached
-        diff = reached - base_reached
-        scores.append(float(reached.mean()))
-        print(json.dumps({"candidate": c, "days": f"{days[0]}..{days[-1]}", "flights": int(len(r["terminal"])),
-                          "reached": round(100 * reached.mean(), 2), "loss_of_control": round(100 * loc.mean(), 2),
-                          "minus_first_reached": round(100 * diff.mean(), 2),
-                          "minus_first_2se": round(200 * diff.std(ddof=1) / np.sqrt(len(days)), 2)
-                          if len(days) > 1 else None}))
+    for c, (day, reached, loc) in zip(a.candidates, cols, strict=True):
+        # the same bootstrap over days as `aamcm eval`: ±2σ, paired on the same days against the first
+        iv, d = bootstrap_interval(reached, day), bootstrap_difference(reached, day, first_reached, first_day)
+        scores.append(iv["mean"])
+        print(json.dumps({"candidate": c, "days": f"{days[0]}..{days[-1]}", "flights": int(len(day)),
+                          "reached": round(100 * iv["mean"], 2), "reached_2sd": round(50 * (iv["hi"] - iv["lo"]), 2),
+                          "loss_of_control": round(100 * float(loc.mean()), 2),
+                          "minus_first_reached": round(100 * d["mean"], 2),
+                          "minus_first_2sd": round(50 * (d["hi"] - d["lo"]), 2)}))
     print(json.dumps({"best": a.candidates[int(np.argmax(scores))]}))
     return 0
 
