@@ -37,6 +37,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--train-days", type=int, default=40, metavar="N",
                    help="training draws episodes from the first N days of the training stream, disjoint from "
                         "every evaluation day (default: %(default)s)")
+    p.add_argument("--train-hazards", type=int, default=1, metavar="K",
+                   help="training episodes place K of each hazard kind the task has (T3+); the evaluations "
+                        "keep one of each (default: %(default)s)")
     p.add_argument("--seed", type=int, default=0, metavar="S")
     p.add_argument("--device", default=None, metavar="cpu|cuda", help="torch device (default: cpu)")
     p.add_argument("--threads", type=int, default=None, metavar="N",
@@ -114,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
         targs = T.TrainArgs(algo=args.algo, tasks=tasks, out=out, iterations=20_000 if iters is None else iters,
                             task_iterations=task_iters, task_minutes=task_minutes, episodes=args.episodes,
                             eval_every=args.eval_every, eval_days=args.eval_days, train_days=args.train_days,
-                            seed=args.seed, device=args.device or "cpu",
+                            train_hazards=args.train_hazards, seed=args.seed, device=args.device or "cpu",
                             threads=1 if args.threads is None else args.threads,
                             window_h=args.window_h, fleet=args.fleet, progress=progress,
                             tensorboard=not args.no_tensorboard,

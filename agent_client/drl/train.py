@@ -97,6 +97,10 @@ class TrainArgs:
     """fleet size instead of the task's 100 aircraft (tests, quick runs)"""
     overrides: dict[str, Any] = field(default_factory=dict)
     """further dotted SimConfig overrides applied to every task, e.g. ``{"reward.action_penalty": -0.01}``"""
+    train_hazards: int = 1
+    """training episodes place this many of each hazard kind the task has (T3+: loss-of-control fields and
+    no-fly zones); the evaluations inside training, and ``aamcm eval``, keep the task's one of each. More
+    hazards per episode means more encounters per sample (docs/training.md, "Hazard density")"""
     rolling: int = 100
     """iterations in the rolling mean of the flight return (paper: 100)"""
     save_every: int = 100
@@ -119,6 +123,17 @@ class TrainArgs:
         """(training days, validation days) of this run."""
         return training_days(self.train_days, self.seed), validation_days(self.eval_days, self.seed)
 
+    def training_config(self, task: str) -> Any:
+        """The SimConfig of the training episodes of ``task``: the task's, with ``train_hazards`` of each hazard
+        kind it places (a task without hazards keeps none)."""
+        cfg = task_config(task, **self.sim_overrides())
+        if self.train_hazards == 1:
+            return cfg
+        h = cfg.hazards
+        return task_config(task, **self.sim_overrides(),
+                           **{"hazards.loss_of_control": h.loss_of_control * self.train_hazards,
+                              "hazards.nofly": h.nofly * self.train_hazards})
+
     def sim_overrides(self) -> dict[str, Any]:
         o: dict[str, Any] = {"record_tracks": False}
         if self.window_h is not None:
@@ -140,7 +155,8 @@ def check_args(args: TrainArgs) -> None:
         raise ValueError(f"unknown task(s) {', '.join(bad)}; expected some of {', '.join(TASKS)}")
     if len(set(args.tasks)) != len(args.tasks):
         raise ValueError(f"a task appears twice in {','.join(args.tasks)}")
-    for name in ("iterations", "episodes", "eval_every", "eval_days", "train_days", "rolling", "save_every"):
+    for name in ("iterations", "episodes", "eval_every", "eval_days", "train_days", "rolling", "save_every",
+                 "train_hazards"):
         if int(getattr(args, name)) < 1:
             raise ValueError(f"{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
     for what, table in (("iterations", args.task_iterations), ("minutes", args.task_minutes)):
@@ -164,7 +180,11 @@ def check_args(args: TrainArgs) -> None:
     if args.fleet is not None and args.fleet < 1:
         raise ValueError(f"fleet must be >= 1, got {args.fleet}")
     for t in args.tasks:  # a bad override fails here, not after hours of T1
-        task_config(t, **args.sim_overrides())
+        cfg = args.training_config(t)
+        if cfg.hazards.loss_of_control + cfg.hazards.nofly > cfg.hazards.max_hazards:
+            raise ValueError(f"train-hazards {args.train_hazards}: {t} would place "
+                             f"{cfg.hazards.loss_of_control + cfg.hazards.nofly} hazards, more than the "
+                             f"{cfg.hazards.max_hazards} an episode holds")
 
 
 def algo_module(algo: str) -> Any:
@@ -428,7 +448,7 @@ def _run(args: TrainArgs, algo_args: Any) -> dict[str, Any]:
             task = args.tasks[ti]
             tdir = out / task
             tdir.mkdir(parents=True, exist_ok=True)
-            cfg = task_config(task, **args.sim_overrides())
+            cfg = args.training_config(task)
             # validation flies the evaluation's static hazard placement (on validation days, never evaluation days)
             val_cfg = task_config(task, **{**args.sim_overrides(), "hazards.placement": args.eval_placement})
             rng = np.random.default_rng(np.random.SeedSequence([args.seed, ti, 7]))

@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from agent_client.agents import AgentContext, make_agent
@@ -29,12 +30,35 @@ def _aamcm(*argv: str) -> subprocess.CompletedProcess:
     (["--algo", "sacd-a", "--tasks", "T1,T9"], "unknown task(s) T9"),
     (["--algo", "d2mav-a", "--iterations", "0"], "iterations must be >= 1"),
     (["--algo", "d2mav-a", "--hp", "gamma"], "KEY=VALUE"),
-], ids=["algo", "task", "iterations", "hp"])
+    (["--algo", "d2mav-a", "--train-hazards", "5"], "more than the 8 an episode holds"),
+], ids=["algo", "task", "iterations", "hp", "train-hazards"])
 def test_bad_arguments_exit_2(argv, reason, tmp_path) -> None:
     r = _aamcm("train", *argv, "--out", str(tmp_path / "run"))
     assert r.returncode == 2, r.stderr
     assert reason in r.stderr and len(r.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "run").exists()
+
+
+def test_train_hazards_densify_training_episodes_only() -> None:
+    """--train-hazards K: K of each hazard kind in the training episodes of a task with hazards, none where the
+    task has none, and the task's own one of each wherever the run evaluates."""
+    from sim_server.core.episodes import EpisodeSpec
+    from sim_server.core.simulation import Simulation
+    from sim_server.core.tasks import task_config
+
+    args = TrainArgs(algo="d2mav-a", train_hazards=3, window_h=0.1, fleet=5)
+    assert (args.training_config("T1").hazards.nofly, args.training_config("T1").hazards.loss_of_control) == (0, 0)
+    cfg = args.training_config("T5")
+    assert (cfg.hazards.nofly, cfg.hazards.loss_of_control) == (3, 3)
+    sim = Simulation(cfg, episodes=[EpisodeSpec(seed=0, day=0)])
+    kinds = sim.hazards.kind[0][sim.hazards.on[0]]
+    assert sorted(kinds.tolist()) == [0, 0, 0, 1, 1, 1]
+    one = Simulation(task_config("T5", **args.sim_overrides()), episodes=[EpisodeSpec(seed=0, day=0)])
+    assert one.hazards.on[0].sum() == 2
+    # the first hazard of each kind is where the one-hazard task puts it
+    for k in (0, 1):
+        first = sim.hazards.xy[0][sim.hazards.on[0] & (sim.hazards.kind[0] == k)][0]
+        np.testing.assert_array_equal(first, one.hazards.xy[0][one.hazards.on[0] & (one.hazards.kind[0] == k)][0])
 
 
 def test_simulator_and_heuristic_paths_never_import_torch() -> None:
