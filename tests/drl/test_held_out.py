@@ -4,8 +4,6 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -16,7 +14,6 @@ from sim_server.cli import main
 from sim_server.core.days import TRAINING_START, VALIDATION_START, DayRange, evaluation_days, training_days
 from tests.drl.drlkit import TINY_NET
 
-ROOT = Path(__file__).resolve().parents[2]
 QUICK = ["--episodes", "2", "--eval-days", "1", "--window-h", "0.25", "--fleet", "10", "--no-progress"]
 HP = [x for k, v in {**TINY_NET, "num_steps": 16, "minibatch_size": 256}.items() for x in ("--hp", f"{k}={v}")]
 
@@ -70,41 +67,39 @@ def test_tensorboard_scalars_beside_metrics_csv(run) -> None:
     assert len(acc.Scalars("charts/sps")) == 3  # one per iteration (2 of T1, 1 of T2)
 
 
-def _aamcm(*argv: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "sim_server.cli", *argv], cwd=ROOT, capture_output=True, text=True,
-                          timeout=120, env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"})
+def test_finished_run_is_reported(run, capsys) -> None:
+    assert main(["train", "--resume", str(run), "--no-progress"]) == 0
+    assert "finished training run" in capsys.readouterr().out
+    assert main(["train", "--algo", "d2mav-a", "--tasks", "T1,T2", "--out", str(run), *QUICK]) == 2
+    err = capsys.readouterr().err
+    assert "already holds a finished training run" in err and len(err.strip().splitlines()) == 1
 
 
-def test_finished_run_is_reported(run) -> None:
-    r = _aamcm("train", "--resume", str(run), "--no-progress")
-    assert r.returncode == 0 and "finished training run" in r.stdout
-    r = _aamcm("train", "--algo", "d2mav-a", "--tasks", "T1,T2", "--out", str(run), *QUICK)
-    assert r.returncode == 2 and "already holds a finished training run" in r.stderr
-    assert len(r.stderr.strip().splitlines()) == 1
-
-
-def test_eval_accepts_held_out_and_refuses_overlapping_checkpoint(run, tmp_path) -> None:
+def test_eval_accepts_held_out_and_refuses_overlapping_checkpoint(run, tmp_path, capsys) -> None:
     import torch
 
+    # in-process (one worker flies in this process): the refusal is the command's own exit 2 and stderr line
     base = ["eval", "--task", "T1", "--days", "2", "--workers", "1", "--window-h", "0.1", "--no-progress",
             "--no-figures"]
-    ok = _aamcm(*base, "--agents", f"d2mav-a:{run / 'T2' / 'best.pt'}", "--out", str(tmp_path / "ok"))
-    assert ok.returncode == 0, ok.stderr
+    assert main([*base, "--agents", f"d2mav-a:{run / 'T2' / 'best.pt'}", "--out", str(tmp_path / "ok")]) == 0
+    assert (tmp_path / "ok" / "results.json").is_file()
     ck = load_checkpoint_file(run / "T2" / "best.pt")
     ck["provenance"]["training_days"] = {"seed": 0, "start": 1, "stop": 41}  # trained on evaluation days 1..40
     torch.save(ck, tmp_path / "leaky.pt")
-    bad = _aamcm(*base, "--agents", f"d2mav-a:{tmp_path / 'leaky.pt'}", "--out", str(tmp_path / "bad"))
-    assert bad.returncode == 2
-    assert "overlaps the evaluation's days 0..1 of seed 0" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
+    capsys.readouterr()
+    assert main([*base, "--agents", f"d2mav-a:{tmp_path / 'leaky.pt'}", "--out", str(tmp_path / "bad")]) == 2
+    err = capsys.readouterr().err
+    assert "overlaps the evaluation's days 0..1 of seed 0" in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "bad" / "results.json").exists()
     # another traffic seed flies other days: accepted
-    other = _aamcm(*base, "--seed", "1", "--agents", f"d2mav-a:{tmp_path / 'leaky.pt'}", "--out", str(tmp_path / "o"))
-    assert other.returncode == 0, other.stderr
+    assert main([*base, "--seed", "1", "--agents", f"d2mav-a:{tmp_path / 'leaky.pt'}",
+                 "--out", str(tmp_path / "o")]) == 0
     # a checkpoint from before the day streams trained on days 0..train_days-1: refused too
     del ck["provenance"]
     torch.save(ck, tmp_path / "legacy.pt")
-    legacy = _aamcm(*base, "--agents", f"d2mav-a:{tmp_path / 'legacy.pt'}", "--out", str(tmp_path / "legacy"))
-    assert legacy.returncode == 2 and "trained on days 0..2 of seed 0" in legacy.stderr
+    capsys.readouterr()
+    assert main([*base, "--agents", f"d2mav-a:{tmp_path / 'legacy.pt'}", "--out", str(tmp_path / "legacy")]) == 2
+    assert "trained on days 0..2 of seed 0" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("kind", ["sacd-a", "d2mav-a"])

@@ -20,11 +20,6 @@ QUICK = ["--episodes", "2", "--eval-days", "1", "--window-h", "0.25", "--fleet",
 HP = [x for k, v in {**TINY_NET, "num_steps": 16, "minibatch_size": 256}.items() for x in ("--hp", f"{k}={v}")]
 
 
-def _aamcm(*argv: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "sim_server.cli", *argv], cwd=ROOT, capture_output=True, text=True,
-                          timeout=60, env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"})
-
-
 @pytest.mark.parametrize(("argv", "reason"), [
     (["--algo", "foo"], "unknown algorithm 'foo'"),
     (["--algo", "sacd-a", "--tasks", "T1,T9"], "unknown task(s) T9"),
@@ -32,10 +27,10 @@ def _aamcm(*argv: str) -> subprocess.CompletedProcess:
     (["--algo", "d2mav-a", "--hp", "gamma"], "KEY=VALUE"),
     (["--algo", "d2mav-a", "--train-hazards", "5"], "more than the 8 an episode holds"),
 ], ids=["algo", "task", "iterations", "hp", "train-hazards"])
-def test_bad_arguments_exit_2(argv, reason, tmp_path) -> None:
-    r = _aamcm("train", *argv, "--out", str(tmp_path / "run"))
-    assert r.returncode == 2, r.stderr
-    assert reason in r.stderr and len(r.stderr.strip().splitlines()) == 1
+def test_bad_arguments_exit_2(argv, reason, tmp_path, capsys) -> None:
+    assert main(["train", *argv, "--out", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err
+    assert reason in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "run").exists()
 
 
@@ -50,10 +45,10 @@ def test_train_hazards_densify_training_episodes_only() -> None:
     assert (args.training_config("T1").hazards.nofly, args.training_config("T1").hazards.loss_of_control) == (0, 0)
     cfg = args.training_config("T5")
     assert (cfg.hazards.nofly, cfg.hazards.loss_of_control) == (3, 3)
-    sim = Simulation(cfg, episodes=[EpisodeSpec(seed=0, day=0)])
+    sim = Simulation(args.training_config("T3"), episodes=[EpisodeSpec(seed=0, day=0)])
     kinds = sim.hazards.kind[0][sim.hazards.on[0]]
     assert sorted(kinds.tolist()) == [0, 0, 0, 1, 1, 1]
-    one = Simulation(task_config("T5", **args.sim_overrides()), episodes=[EpisodeSpec(seed=0, day=0)])
+    one = Simulation(task_config("T3", **args.sim_overrides()), episodes=[EpisodeSpec(seed=0, day=0)])
     assert one.hazards.on[0].sum() == 2
     # the first hazard of each kind is where the one-hazard task puts it
     for k in (0, 1):

@@ -11,6 +11,12 @@ from tests.envs.envkit import SMALL
 sb3 = pytest.importorskip("stable_baselines3", reason="install the test extra: pip install -e .[test]")
 
 
+@pytest.fixture(autouse=True)
+def _sb3_logs_in_tmp(tmp_path, monkeypatch) -> None:
+    """SB3 makes an (empty) log folder per model, in the system temp folder unless SB3_LOGDIR says where."""
+    monkeypatch.setenv("SB3_LOGDIR", str(tmp_path / "sb3"))
+
+
 def test_ppo_learns_and_predicts() -> None:
     import torch
     from stable_baselines3.common.env_checker import check_env as sb3_check_env
