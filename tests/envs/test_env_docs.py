@@ -18,9 +18,10 @@ def test_doc_has_the_examples() -> None:
 
 
 @pytest.mark.parametrize("i", range(len(BLOCKS)))
-def test_doc_block_runs(i: int, capsys) -> None:
+def test_doc_block_runs(i: int, capsys, tmp_path, monkeypatch) -> None:
     if "stable_baselines3" in BLOCKS[i]:
         pytest.importorskip("stable_baselines3")
+        monkeypatch.setenv("SB3_LOGDIR", str(tmp_path / "sb3"))  # not an empty folder per run in the system's /tmp
     exec(compile(BLOCKS[i], f"{DOC.name}[block {i}]", "exec"), {"__name__": "__doc_example__"})
     assert capsys.readouterr().out.strip()  # each example prints its result
 

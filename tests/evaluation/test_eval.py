@@ -16,6 +16,7 @@ import pytest
 from agent_client.cli.eval import chunk_days, evaluate, parse_args, run_chunk, split_agents
 from sim_server.core.terminal import TERMINAL_STATES
 from sim_server.summary import bootstrap_difference, bootstrap_interval
+from tests.clikit import run_cli
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -143,10 +144,8 @@ def test_argument_helpers() -> None:
     (["--task", "T9"], "unknown task 'T9'"),
     (["--agents", "nominal,heuristic", "--baseline", "heuristic-plus"], "--baseline 'heuristic-plus' is not one of"),
 ])
-def test_bad_arguments_exit_2_with_a_reason(tmp_path: Path, argv: list[str], needle: str) -> None:
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    p = subprocess.run([sys.executable, "-m", "sim_server.cli", "eval", "--days", "1", "--out", str(tmp_path),
-                        *argv], capture_output=True, text=True, env=env, cwd=ROOT, timeout=120)
+def test_bad_arguments_exit_2_with_a_reason(tmp_path: Path, argv: list[str], needle: str, capsys) -> None:
+    p = run_cli(capsys, "eval", "--days", "1", "--out", str(tmp_path), *argv)
     assert p.returncode == 2, (p.returncode, p.stderr)
     assert needle in p.stderr, p.stderr
     assert p.stderr.startswith("aamcm eval: error:")

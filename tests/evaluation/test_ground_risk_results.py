@@ -4,9 +4,6 @@ scenario that no population covers refused, or flown over an explicit zero popul
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
 from argparse import Namespace
 from pathlib import Path
 
@@ -17,9 +14,9 @@ from agent_client.cli.eval import evaluate, parse_args
 from agent_client.evaluation.report import results_markdown
 from sim_server.core.terminal import CODE
 from sim_server.summary import results_document, summarize_columns, terminal_table
+from tests.clikit import run_cli
 from tests.plugins.test_land_and_population_choice import write_city
 
-ROOT = Path(__file__).resolve().parents[2]
 PNG = b"\x89PNG\r\n\x1a\n"
 
 
@@ -95,17 +92,11 @@ def test_a_t5_evaluation_separates_falls_from_landings(tmp_path: Path) -> None:
     assert (tmp_path / "ground_risk.png").read_bytes()[:8] == PNG
 
 
-def _cli(*argv: str, cwd: Path = ROOT) -> subprocess.CompletedProcess:
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    return subprocess.run([sys.executable, "-m", "sim_server.cli", *argv], capture_output=True, text=True,
-                          env=env, cwd=cwd, timeout=300)
-
-
-def test_a_city_outside_new_york_is_refused_or_flown_over_an_explicit_zero_population(tmp_path: Path) -> None:
+def test_a_city_outside_new_york_is_refused_or_flown_over_an_explicit_zero_population(tmp_path: Path, capsys) -> None:
     city = write_city(tmp_path / "city")
     common = ("eval", "--task", "T5", "--scenario", str(city), "--agents", "nominal", "--days", "1",
               "--window-h", "0.25", "--workers", "1", "--no-progress")
-    p = _cli(*common, "--out", str(tmp_path / "refused"))
+    p = run_cli(capsys, *common, "--out", str(tmp_path / "refused"))
     assert p.returncode == 2, p.stderr
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("aamcm eval: error: ground risk is on but no population covers")
@@ -114,16 +105,16 @@ def test_a_city_outside_new_york_is_refused_or_flown_over_an_explicit_zero_popul
     # the sim server refuses it the same way, at start-up (loopback only)
     from sim_server.launch import free_port
 
-    p = _cli("sim", "--sim-id", "s1", "--task", "T5", "--scenario", str(city), "--listen",
+    p = run_cli(capsys, "sim", "--sim-id", "s1", "--task", "T5", "--scenario", str(city), "--listen",
              f"tcp/127.0.0.1:{free_port()}", "--exit-at-end")
     assert p.returncode == 2, p.stderr
     assert p.stderr.strip().splitlines()[-1].startswith("aamcm sim: error: ground risk is on but no population")
     # T3 has no ground risk: the same scenario flies
-    p = _cli(*common[:2], "T3", *common[3:], "--no-figures", "--out", str(tmp_path / "t3"))
+    p = run_cli(capsys, *common[:2], "T3", *common[3:], "--no-figures", "--out", str(tmp_path / "t3"))
     assert p.returncode == 0, p.stderr
     # asked for explicitly: flown with nobody on the ground, and every output says so
     out = tmp_path / "zero"
-    p = _cli(*common, "--zero-population", "--out", str(out))
+    p = run_cli(capsys, *common, "--zero-population", "--out", str(out))
     assert p.returncode == 0, p.stderr
     assert "ZERO-population" in p.stdout  # the table
     assert "ZERO-population" in p.stderr  # the log

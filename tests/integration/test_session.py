@@ -7,6 +7,8 @@ import signal
 
 import pytest
 
+from tests.clikit import run_cli
+
 from .conftest import FAST
 
 pytestmark = pytest.mark.timeout(60)
@@ -119,8 +121,10 @@ def test_window_end_exit_and_results(harness, tmp_path):
         (["--fallback", "nosuchagent"], "nosuchagent"),
     ],
 )
-def test_bad_flags_exit_2(harness, flags, needle):
+def test_bad_flags_exit_2(flags, needle, capsys):
+    # in-process: each flag is refused before any session opens (a refusal that went missing would listen on
+    # the loopback port 1 and run until the test's timeout)
     args = ["sim", "--sim-id", "bad", *(["--listen", "tcp/127.0.0.1:1"] if "--listen" not in flags else []), *flags]
-    r = harness.cli(*args)
+    r = run_cli(capsys, *args)
     assert r.returncode == 2, (r.stdout, r.stderr)
     assert len(r.stderr.strip().splitlines()) == 1 and needle in r.stderr

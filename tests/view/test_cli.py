@@ -2,17 +2,9 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
-
 import pytest
 
-from sim_server import launch
-
-
-def _view(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "sim_server.cli", "view", *args], env=launch._env(),
-                          capture_output=True, text=True, timeout=60)
+from tests.clikit import run_cli
 
 
 @pytest.mark.parametrize("args, says", [
@@ -23,14 +15,14 @@ def _view(*args: str) -> subprocess.CompletedProcess:
     (("--sim-id", "s1", "--connect", "tcp/127.0.0.1:1", "--port", "70000"), "--port must be in"),
     (("/nonexistent/session.mcap",), "no such file"),
 ])
-def test_bad_usage(args, says) -> None:
-    r = _view(*args)
+def test_bad_usage(args, says, capsys) -> None:
+    r = run_cli(capsys, "view", *args)
     assert r.returncode == 2, r.stderr
     assert says in r.stderr and len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
 
 
-def test_not_a_recording(tmp_path) -> None:
+def test_not_a_recording(tmp_path, capsys) -> None:
     p = tmp_path / "x.mcap"
     p.write_text("hello")
-    r = _view(str(p))
+    r = run_cli(capsys, "view", str(p))
     assert r.returncode == 2 and "not an MCAP file" in r.stderr and "Traceback" not in r.stderr
