@@ -17,6 +17,7 @@ from protocol import Clock, Event, Frame, decode, keys  # noqa: E402
 from protocol.zenoh_config import make_config  # noqa: E402
 from sim_server import launch  # noqa: E402
 from sim_server.control import ControlClient, open_session  # noqa: E402
+from tests.integration.prockit import stop_all  # noqa: E402
 
 FAST = ["--window-h", "0.25", "--fleet", "30"]
 """A short window (180 steps) of a small fleet: what most tests fly."""
@@ -158,13 +159,7 @@ class Harness:
                 w.close()
             except Exception:
                 pass
-        for p in reversed(self.procs):
-            try:
-                p.p.terminate()
-                p.p.wait(5)
-            except Exception:
-                p.p.kill()
-                p.p.wait(5)
+        stop_all([p.p for p in self.procs])
 
 
 @pytest.fixture

@@ -16,6 +16,7 @@ from protocol import access
 from protocol.zenoh_config import make_config
 from sim_server import launch
 from sim_server.control import ControlClient, open_session
+from tests.integration.prockit import stop_all
 
 ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = ROOT / "docker" / "zenoh"
@@ -167,14 +168,7 @@ class Deployment:
         return ControlClient(session, sim_id)
 
     def close(self) -> None:
-        for p in reversed(self.procs):
-            if p.p.poll() is None:
-                p.p.terminate()
-                try:
-                    p.p.wait(5)
-                except subprocess.TimeoutExpired:
-                    p.p.kill()
-                    p.p.wait(5)
+        stop_all([p.p for p in self.procs])
 
 
 def wait_for(pred, timeout: float = 15.0, what: str = "condition", interval: float = 0.05):

@@ -5,12 +5,14 @@ from __future__ import annotations
 
 import pytest
 
+from tests.clikit import run_cli
+
 pytestmark = pytest.mark.timeout(60)
 
 SLOW = "scripted:delay=0.02"  # ~50 steps/s in lockstep: the episode outlives the test
 
 
-def test_takeover_then_swap(harness):
+def test_takeover_then_swap(harness, capsys):
     sim = harness.sim("--wait-hosts", "1", "--window-h", "3", "--fleet", "20", "--lockstep-timeout", "2")
     harness.agent(SLOW, "h1")
     harness.ready(hosts=["h1"])
@@ -36,7 +38,7 @@ def test_takeover_then_swap(harness):
     assert set(info["hosts"]["h1"]) == {a for a in info["aircraft"] if a >= "AC010"}
 
     # (b) swap h2's agent while it flies
-    r = harness.cli("agent", "swap", *harness.ctl_args(), "--host-id", "h2", "--kind", "nominal")
+    r = run_cli(capsys, "agent", "swap", *harness.ctl_args(), "--host-id", "h2", "--kind", "nominal")
     assert r.returncode == 0, r.stderr
     assert "h2: scripted:delay=0.02 -> nominal at step" in r.stdout
     sw = w.wait_for(lambda: w.events_of("agent_switch"), what="agent_switch event")[0]
@@ -51,6 +53,6 @@ def test_takeover_then_swap(harness):
     assert errors.get("not_owner", 0) == 0, errors  # the old owner stopped acting for the aircraft it lost
     assert errors.get("stale_step", 0) == 0, errors
     # a bad swap is refused and the host keeps flying
-    r = harness.cli("agent", "swap", *harness.ctl_args(), "--host-id", "h2", "--kind", "scripted:bogus=1")
+    r = run_cli(capsys, "agent", "swap", *harness.ctl_args(), "--host-id", "h2", "--kind", "scripted:bogus=1")
     assert r.returncode == 1 and "unknown option" in r.stderr
     assert sim.returncode is None

@@ -32,40 +32,41 @@ def test_sim_and_agent_clock_advances(harness):
     assert sim.returncode is None
 
 
-def test_ctl_verbs(harness):
+def test_ctl_verbs(harness, capsys):
+    # the ctl commands run in this process (their own zenoh session each) against the server process
     sim = harness.sim("--start-paused", "--mode", "realtime", "--speed", "50", *FAST)
     harness.ready()
     args = harness.ctl_args()
-    r = harness.cli("ctl", *args, "info")
+    r = run_cli(capsys, "ctl", *args, "info")
     assert r.returncode == 0, r.stderr
     info = json.loads(r.stdout)
     assert info["paused"] and info["step"] == 0 and info["sim"] == harness.sim_id and info["obs_dim"] == 128
     assert len(info["vertiports"]) == 29 and info["plugins"]
 
-    r = harness.cli("ctl", *args, "step", "7")
+    r = run_cli(capsys, "ctl", *args, "step", "7")
     assert r.returncode == 0, r.stderr
     assert "step 7" in r.stdout
     w = harness.watch()
     assert w.ctl.call("info").data["step"] == 7  # still paused: exactly 7 steps
 
-    assert harness.cli("ctl", *args, "resume").returncode == 0
+    assert run_cli(capsys, "ctl", *args, "resume").returncode == 0
     w.wait_for(lambda: w.clocks and w.clocks[-1].step > 7 and not w.clocks[-1].paused, what="running")
-    assert harness.cli("ctl", *args, "pause").returncode == 0
+    assert run_cli(capsys, "ctl", *args, "pause").returncode == 0
     k = w.ctl.call("info").data["step"]
     rep = w.ctl.call("info")
     assert rep.data["paused"] and rep.data["step"] == k
 
     flying = rep.data["aircraft"]
-    r = harness.cli("ctl", *args, "stack", f"HDG {flying[0]},270")
+    r = run_cli(capsys, "ctl", *args, "stack", f"HDG {flying[0]},270")
     assert r.returncode == 0 and "heading 270" in r.stdout, (r.stdout, r.stderr)
-    r = harness.cli("ctl", *args, "stack", "NOSUCH 1")
+    r = run_cli(capsys, "ctl", *args, "stack", "NOSUCH 1")
     assert r.returncode == 1 and "unknown command" in r.stderr
     w.wait_for(lambda: len(w.events_of("stack")) >= 2, what="stack events")
     ev = w.events_of("stack")
     assert ev[0].data["ok"] is True and ev[0].data["command"] == f"HDG {flying[0]},270" and ev[0].step == k
     assert ev[1].data["ok"] is False
 
-    r = harness.cli("ctl", *args, "reset", "--seed", "5", "--day", "2", "--energy", "20-90")
+    r = run_cli(capsys, "ctl", *args, "reset", "--seed", "5", "--day", "2", "--energy", "20-90")
     assert r.returncode == 0, r.stderr
     info = w.ctl.call("info").data
     assert (info["step"], info["seed"], info["day"], info["energy"]) == (0, 5, 2, [20.0, 90.0])
@@ -75,9 +76,9 @@ def test_ctl_verbs(harness):
     assert {"config", "seed", "day", "task", "scenario", "plugins", "version"} <= set(reset)
 
     # HOLD / OP through the stack
-    assert harness.cli("ctl", *args, "stack", "OP").returncode == 0
+    assert run_cli(capsys, "ctl", *args, "stack", "OP").returncode == 0
     w.wait_for(lambda: w.ctl.call("info").data["step"] > 0, what="OP runs the sim")
-    assert harness.cli("ctl", *args, "stack", "HOLD").returncode == 0
+    assert run_cli(capsys, "ctl", *args, "stack", "HOLD").returncode == 0
     assert w.ctl.call("info").data["paused"]
     # RESET through the stack restarts the episode and keeps the sim held
     assert w.ctl.call("stack", {"command": "RESET 7"}).ok
