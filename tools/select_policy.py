@@ -24,7 +24,7 @@ import numpy as np
 
 from agent_client.cli.eval import run_chunk
 from sim_server.core.days import EVALUATION_START, STREAM_SIZE, VALIDATION_START
-from sim_server.core.terminal import LOSS_OF_CONTROL, REACHED_VERTIPORT
+from sim_server.core.terminal import CODE, LOSS_OF_CONTROL, REACHED_VERTIPORT
 from sim_server.episode import parse_energy
 from sim_server.summary import bootstrap_difference, bootstrap_interval
 
@@ -61,13 +61,15 @@ def main(argv: list[str] | None = None) -> int:
     cols = [columns(r) for r in results]
     first_day, first_reached, _ = cols[0]
     scores = []
-    for c, (day, reached, loc) in zip(a.candidates, cols, strict=True):
+    for c, r, (day, reached, loc) in zip(a.candidates, results, cols, strict=True):
         # the same bootstrap over days as `aamcm eval`: ±2σ, paired on the same days against the first
         iv, d = bootstrap_interval(reached, day), bootstrap_difference(reached, day, first_reached, first_day)
         scores.append(iv["mean"])
         print(json.dumps({"candidate": c, "days": f"{days[0]}..{days[-1]}", "flights": int(len(day)),
                           "reached": round(100 * iv["mean"], 2), "reached_2sd": round(50 * (iv["hi"] - iv["lo"]), 2),
                           "loss_of_control": round(100 * float(loc.mean()), 2),
+                          **{s: round(100 * float((r["terminal"] == CODE[s]).mean()), 2)
+                             for s in ("no_fly", "out_of_energy")},
                           "minus_first_reached": round(100 * d["mean"], 2),
                           "minus_first_2sd": round(50 * (d["hi"] - d["lo"]), 2)}))
     print(json.dumps({"best": a.candidates[int(np.argmax(scores))]}))
