@@ -39,6 +39,7 @@ from typing import Any
 
 import numpy as np
 
+from sim_server.core.config import with_overrides
 from sim_server.core.days import DayRange, training_days, validation_days
 from sim_server.core.scenario import Scenario, load_scenario
 from sim_server.core.simulation import EpisodeSpec, Simulation
@@ -130,9 +131,8 @@ class TrainArgs:
         if self.train_hazards == 1:
             return cfg
         h = cfg.hazards
-        return task_config(task, **self.sim_overrides(),
-                           **{"hazards.loss_of_control": h.loss_of_control * self.train_hazards,
-                              "hazards.nofly": h.nofly * self.train_hazards})
+        return with_overrides(cfg, **{"hazards.loss_of_control": h.loss_of_control * self.train_hazards,
+                                      "hazards.nofly": h.nofly * self.train_hazards})
 
     def sim_overrides(self) -> dict[str, Any]:
         o: dict[str, Any] = {"record_tracks": False}
@@ -179,12 +179,8 @@ def check_args(args: TrainArgs) -> None:
         raise ValueError(f"window-h must be > 0, got {args.window_h}")
     if args.fleet is not None and args.fleet < 1:
         raise ValueError(f"fleet must be >= 1, got {args.fleet}")
-    for t in args.tasks:  # a bad override fails here, not after hours of T1
-        cfg = args.training_config(t)
-        if cfg.hazards.loss_of_control + cfg.hazards.nofly > cfg.hazards.max_hazards:
-            raise ValueError(f"train-hazards {args.train_hazards}: {t} would place "
-                             f"{cfg.hazards.loss_of_control + cfg.hazards.nofly} hazards, more than the "
-                             f"{cfg.hazards.max_hazards} an episode holds")
+    for t in args.tasks:  # a bad override or --train-hazards fails here, not after hours of T1
+        args.training_config(t)
 
 
 def algo_module(algo: str) -> Any:

@@ -188,6 +188,10 @@ class SimConfig:
             raise ConfigError(f"fleet_size must be >= 1, got {self.traffic.fleet_size}")
         if not self.hazards.placement_margin_m >= 0:
             raise ConfigError(f"hazards.placement_margin_m must be >= 0 m, got {self.hazards.placement_margin_m}")
+        h = self.hazards
+        if h.loss_of_control + h.nofly > h.max_hazards:
+            raise ConfigError(f"{h.loss_of_control} loss-of-control fields + {h.nofly} no-fly zones at reset: "
+                              f"more than the {h.max_hazards} hazards an episode holds (hazards.max_hazards)")
 
     @property
     def substeps(self) -> int:

@@ -107,6 +107,16 @@ def test_capacity_is_enforced() -> None:
         hz.add(0, 0, 2, 2, SIGMA)
 
 
+def test_more_hazards_at_reset_than_an_episode_holds_is_a_config_error() -> None:
+    from sim_server.core.errors import ConfigError
+    from sim_server.core.tasks import task_config
+
+    cfg = task_config("T3", **{"hazards.loss_of_control": 4, "hazards.nofly": 4})  # exactly the capacity: fine
+    assert cfg.hazards.loss_of_control + cfg.hazards.nofly == cfg.hazards.max_hazards
+    with pytest.raises(ConfigError, match="5 loss-of-control fields \\+ 4 no-fly zones at reset: more than the 8"):
+        task_config("T3", **{"hazards.loss_of_control": 5, "hazards.nofly": 4})
+
+
 def test_hazards_are_per_episode() -> None:
     hz = HazardSet(3, 4)
     hz.add(1, LOSS_OF_CONTROL, 0.0, 0.0, SIGMA)

@@ -25,7 +25,7 @@ HP = [x for k, v in {**TINY_NET, "num_steps": 16, "minibatch_size": 256}.items()
     (["--algo", "sacd-a", "--tasks", "T1,T9"], "unknown task(s) T9"),
     (["--algo", "d2mav-a", "--iterations", "0"], "iterations must be >= 1"),
     (["--algo", "d2mav-a", "--hp", "gamma"], "KEY=VALUE"),
-    (["--algo", "d2mav-a", "--train-hazards", "5"], "more than the 8 an episode holds"),
+    (["--algo", "d2mav-a", "--train-hazards", "5"], "more than the 8 hazards an episode holds"),
 ], ids=["algo", "task", "iterations", "hp", "train-hazards"])
 def test_bad_arguments_exit_2(argv, reason, tmp_path, capsys) -> None:
     assert main(["train", *argv, "--out", str(tmp_path / "run")]) == 2
