@@ -29,7 +29,6 @@ import json
 import os
 import pstats
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
@@ -102,12 +101,10 @@ def _scenario() -> Any:
 
 
 def _run_worker(agent: str, a: argparse.Namespace, tree: Path = ROOT) -> dict[str, float]:
-    env = {**os.environ, "PYTHONPATH": str(tree), "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-    cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", agent, "--task", a.task, "--days", str(a.days)]
-    res = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False)
-    if res.returncode:
-        raise SystemExit(f"benchmark worker for {agent} failed:\n{res.stderr[-2000:]}")
-    return json.loads(res.stdout.strip().splitlines()[-1])
+    # imported here, in the parent only: a worker runs with a baseline tree first on its path, which may predate it
+    from benchmarks.workers import run_json_worker
+
+    return run_json_worker(__file__, ["--worker", agent, "--task", a.task, "--days", str(a.days)], tree, agent)
 
 
 def main() -> None:

@@ -30,7 +30,6 @@ import json
 import os
 import statistics
 import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -127,13 +126,12 @@ def checkout_tree(ref: str, dest: Path) -> tuple[Path, str]:
 
 
 def _run_worker(pythonpath: Path, a: argparse.Namespace) -> dict[str, float]:
-    env = {**os.environ, "PYTHONPATH": str(pythonpath), "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-    cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", "--task", a.task, "--episodes", str(a.episodes),
-           "--warmup", str(a.warmup), "--seconds", str(a.seconds), "--seed", str(a.seed)] + ["--cpu-time"] * a.cpu_time
-    res = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False)
-    if res.returncode:
-        raise SystemExit(f"benchmark worker for {pythonpath} failed:\n{res.stderr[-2000:]}")
-    return json.loads(res.stdout.strip().splitlines()[-1])
+    # imported here, in the parent only: a worker runs with a baseline tree first on its path, which may predate it
+    from benchmarks.workers import run_json_worker
+
+    argv = ["--worker", "--task", a.task, "--episodes", str(a.episodes), "--warmup", str(a.warmup),
+            "--seconds", str(a.seconds), "--seed", str(a.seed)] + ["--cpu-time"] * a.cpu_time
+    return run_json_worker(__file__, argv, pythonpath, str(pythonpath))
 
 
 def main() -> None:
