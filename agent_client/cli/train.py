@@ -40,6 +40,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--train-hazards", type=int, default=1, metavar="K",
                    help="training episodes place K of each hazard kind the task has (T3+); the evaluations "
                         "keep one of each (default: %(default)s)")
+    p.add_argument("--init", default=None, metavar="CKPT",
+                   help="start the first task from the weights of CKPT (a best.pt or a shipped policy of the same "
+                        "algorithm and network): fine-tuning; the days CKPT saw stay excluded from evaluation")
     p.add_argument("--seed", type=int, default=0, metavar="S")
     p.add_argument("--device", default=None, metavar="cpu|cuda", help="torch device (default: cpu)")
     p.add_argument("--threads", type=int, default=None, metavar="N",
@@ -117,7 +120,8 @@ def run(args: argparse.Namespace) -> int:
         targs = T.TrainArgs(algo=args.algo, tasks=tasks, out=out, iterations=20_000 if iters is None else iters,
                             task_iterations=task_iters, task_minutes=task_minutes, episodes=args.episodes,
                             eval_every=args.eval_every, eval_days=args.eval_days, train_days=args.train_days,
-                            train_hazards=args.train_hazards, seed=args.seed, device=args.device or "cpu",
+                            train_hazards=args.train_hazards, init=args.init, seed=args.seed,
+                            device=args.device or "cpu",
                             threads=1 if args.threads is None else args.threads,
                             window_h=args.window_h, fleet=args.fleet, progress=progress,
                             tensorboard=not args.no_tensorboard,

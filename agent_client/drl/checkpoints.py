@@ -13,11 +13,14 @@ from sim_server.core.days import DayRange
 
 
 def checkpoint_days(ckpt: dict[str, Any]) -> list[DayRange]:
-    """The traffic days a checkpoint's policy was trained and selected on (training and validation streams).
+    """The traffic days a checkpoint's policy was trained and selected on (training and validation streams, and
+    those of the checkpoint it was fine-tuned from).
     Checkpoints written before the day streams trained on days 0..train_days-1 and validated on the days after."""
     prov = ckpt.get("provenance") or {}
     if "training_days" in prov:
-        return [DayRange.from_dict(prov["training_days"]), DayRange.from_dict(prov["validation_days"])]
+        # a fine-tuned policy (aamcm train --init) has also seen every day its starting checkpoint saw
+        inherited = [DayRange.from_dict(d) for d in prov.get("inherited_days", [])]
+        return [DayRange.from_dict(prov["training_days"]), DayRange.from_dict(prov["validation_days"]), *inherited]
     ta = ckpt.get("train_args") or {}
     seed, n, e = int(ta.get("seed", 0)), int(ta.get("train_days", 40)), int(ta.get("eval_days", 10))
     return [DayRange(seed, 0, n), DayRange(seed, n, n + e)]

@@ -110,6 +110,10 @@ class TrainArgs:
     """show a tqdm progress bar"""
     tensorboard: bool = True
     """also write the metrics as TensorBoard scalars under ``DIR/tb`` (same names as metrics.csv)"""
+    init: str | None = None
+    """a checkpoint (a ``best.pt`` or a shipped policy) of the same algorithm and network whose weights
+    the first task starts from instead of fresh ones: fine-tuning. Its training and validation days stay the
+    run's too (recorded as ``inherited_days``), so ``aamcm eval`` refuses the days it saw as well"""
     command: str = ""
     """the command line that started the run (recorded in every checkpoint)"""
 
@@ -181,6 +185,8 @@ def check_args(args: TrainArgs) -> None:
         raise ValueError(f"fleet must be >= 1, got {args.fleet}")
     for t in args.tasks:  # a bad override or --train-hazards fails here, not after hours of T1
         args.training_config(t)
+    if args.init is not None and not Path(args.init).is_file():
+        raise ValueError(f"--init {args.init}: no such checkpoint file")
 
 
 def algo_module(algo: str) -> Any:
@@ -371,6 +377,8 @@ def train(args: TrainArgs, algo_args: Any = None) -> dict[str, Any]:
             raise ValueError(f"{out} already holds a finished training run; evaluate it "
                              f"(aamcm eval --agents {args.algo}:{out}/{args.tasks[-1]}/best.pt) or use another --out")
         raise ValueError(f"{out} already holds a training run; use --resume {out} or another --out")
+    if args.init is not None:  # refused before the run folder is written
+        init_checkpoint(args, algo_args)
     write_run_file(args, algo_args)
     metrics = out / "metrics.csv"
     if metrics.exists():
@@ -407,6 +415,10 @@ def _run(args: TrainArgs, algo_args: Any) -> dict[str, Any]:
     eval_days = list(range(val_range.start, val_range.stop))
     provenance_base = {"command": args.command, "commit": _git_commit(), "training_days": train_range.as_dict(),
                        "validation_days": val_range.as_dict()}
+    init_weights, init_source = None, None
+    if args.init is not None:
+        init_weights, init_source, inherited = init_checkpoint(args, algo_args)
+        provenance_base["inherited_days"] = [d.as_dict() for d in inherited]
     summary: dict[str, Any] = {}
 
     # where the run stands: finished tasks, then the one to (re)start from its last.pt (or afresh)
@@ -462,6 +474,8 @@ def _run(args: TrainArgs, algo_args: Any) -> dict[str, Any]:
                 weights = None
                 if t_prev is not None:
                     weights, init_from = _transfer_weights(out, t_prev, args.device)
+                elif init_weights is not None:  # --init: the first task fine-tunes a given checkpoint
+                    weights, init_from = init_weights, dict(init_source)
                 learner.start_task(weights)
                 if init_from is not None:
                     init_from["digest"] = weights_digest(learner.weights())  # what the learner now holds
@@ -574,6 +588,34 @@ def is_finished(run_dir: str | Path) -> bool:
         if not last.exists() or not load_checkpoint_file(last).get("finished"):
             return False
     return True
+
+
+def init_checkpoint(args: TrainArgs, algo_args: Any) -> tuple[dict[str, Any], dict[str, Any], list[DayRange]]:
+    """The weights ``--init`` names, where they came from, and every day range their policy has seen.
+
+    Refused (ValueError naming the mismatch) when the checkpoint is of another algorithm or another network
+    (``embed_dim``, ``num_heads``, ``hidden_dim``): its weights would not load."""
+    from .checkpoints import checkpoint_days
+
+    path = Path(str(args.init))
+    try:
+        ck = load_checkpoint_file(path, args.device)
+    except Exception as e:  # noqa: BLE001 - a truncated file, not a checkpoint, ...: say which file
+        raise ValueError(f"--init {path}: not a training checkpoint ({type(e).__name__}: {e})") from None
+    if not isinstance(ck, dict) or "weights" not in ck or "model" not in ck:
+        raise ValueError(f"--init {path}: not a best.pt or shipped policy (no weights and network to start from)")
+    if ck.get("algo") != args.algo:
+        raise ValueError(f"--init {path} is a {ck.get('algo')} checkpoint, not {args.algo}")
+    want = algo_module(args.algo).model_kwargs(algo_args)
+    have = ck.get("model") or {}
+    diff = {k: (have.get(k), v) for k, v in want.items() if have.get(k) != v}
+    if diff:
+        raise ValueError(f"--init {path}: its network differs from this run's: "
+                         + ", ".join(f"{k} {a} (checkpoint) vs {b}" for k, (a, b) in diff.items()))
+    weights = ck["weights"]
+    source = {"task": ck.get("task"), "path": str(path), "iteration": int(ck.get("iteration", 0)),
+              "eval_score": float(ck.get("eval_score", math.nan))}
+    return weights, source, checkpoint_days(ck)
 
 
 def _transfer_weights(out: Path, prev: str, device: str) -> tuple[dict[str, Any] | None, dict[str, Any] | None]:
