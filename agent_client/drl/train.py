@@ -601,7 +601,8 @@ def init_checkpoint(args: TrainArgs, algo_args: Any) -> tuple[dict[str, Any], di
     try:
         ck = load_checkpoint_file(path, args.device)
     except Exception as e:  # noqa: BLE001 - a truncated file, not a checkpoint, ...: say which file
-        raise ValueError(f"--init {path}: not a training checkpoint ({type(e).__name__}: {e})") from None
+        first = (str(e).strip().splitlines() or [""])[0]  # torch's messages run to several lines
+        raise ValueError(f"--init {path}: not a training checkpoint ({type(e).__name__}: {first})") from None
     if not isinstance(ck, dict) or "weights" not in ck or "model" not in ck:
         raise ValueError(f"--init {path}: not a best.pt or shipped policy (no weights and network to start from)")
     if ck.get("algo") != args.algo:

@@ -115,3 +115,41 @@ def test_shipped_policies_load_and_were_trained_on_held_out_days(kind) -> None:
     assert agent.trained_on and not any(r.overlaps(evaluation_days(100, 0)) for r in agent.trained_on)
     prov = load_checkpoint_file(path)["provenance"]
     assert prov["command"].startswith(f"aamcm train --algo {kind}") and prov["commit"] and prov["wall_s"] > 0
+
+
+def test_init_fine_tunes_a_checkpoint_and_inherits_its_days(run, tmp_path, capsys) -> None:
+    """--init CKPT: the first task starts from CKPT's weights (the transfer is recorded with their digest), the
+    days CKPT saw stay the new policy's, and a checkpoint of another algorithm or network is refused at once."""
+    import torch
+
+    from agent_client.drl.train import weights_digest
+
+    src = load_checkpoint_file(run / "T2" / "best.pt")
+    src["provenance"]["training_days"] = {"seed": 0, "start": 1, "stop": 41}  # it saw evaluation days 1..40
+    torch.save(src, tmp_path / "leaky.pt")
+    out = tmp_path / "ft"
+    assert main(["train", "--algo", "d2mav-a", "--tasks", "T2", "--iterations", "1", "--eval-every", "1",
+                 "--init", str(tmp_path / "leaky.pt"), "--out", str(out), *QUICK, *HP]) == 0
+    ck = load_checkpoint_file(out / "T2" / "best.pt")
+    assert ck["init_from"]["path"] == str(tmp_path / "leaky.pt") and ck["init_from"]["task"] == "T2"
+    assert ck["init_from"]["digest"] == weights_digest(src["weights"])  # it started from those weights
+    assert weights_digest(ck["weights"]) != weights_digest(src["weights"])  # and trained them
+    assert DayRange(0, 1, 41) in checkpoint_days(ck)
+    capsys.readouterr()
+    base = ["eval", "--task", "T1", "--days", "2", "--workers", "1", "--window-h", "0.1", "--no-progress",
+            "--no-figures"]
+    assert main([*base, "--agents", f"d2mav-a:{out / 'T2' / 'best.pt'}", "--out", str(tmp_path / "bad")]) == 2
+    assert "overlaps the evaluation's days 0..1 of seed 0" in capsys.readouterr().err
+    # refused before anything is written: another algorithm, another network, not a checkpoint
+    for argv, reason in ((["--algo", "sacd-a"], "is a d2mav-a checkpoint, not sacd-a"),
+                         (["--algo", "d2mav-a", "--hp", "hidden_dim=16"], "its network differs from this run's")):
+        bad = tmp_path / "refused"
+        assert main(["train", *argv, "--init", str(run / "T2" / "best.pt"), "--out", str(bad), *QUICK]) == 2
+        err = capsys.readouterr().err
+        assert reason in err and len(err.strip().splitlines()) == 1 and not bad.exists()
+    (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
+    for init, reason in ((tmp_path / "nothing.pt", "no such checkpoint file"), (tmp_path / "junk.pt",
+                                                                               "not a training checkpoint")):
+        assert main(["train", "--algo", "d2mav-a", "--init", str(init), "--out", str(tmp_path / "r2"), *QUICK]) == 2
+        err = capsys.readouterr().err
+        assert reason in err and len(err.strip().splitlines()) == 1 and not (tmp_path / "r2").exists()
