@@ -42,7 +42,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "keep one of each (default: %(default)s)")
     p.add_argument("--init", default=None, metavar="CKPT",
                    help="start the first task from the weights of CKPT (a best.pt or a shipped policy of the same "
-                        "algorithm and network): fine-tuning; the days CKPT saw stay excluded from evaluation")
+                        "algorithm and network): fine-tuning. The days CKPT saw stay the new checkpoints' "
+                        "(inherited_days), so aamcm eval refuses them too; another algorithm or network is refused")
     p.add_argument("--seed", type=int, default=0, metavar="S")
     p.add_argument("--device", default=None, metavar="cpu|cuda", help="torch device (default: cpu)")
     p.add_argument("--threads", type=int, default=None, metavar="N",
