@@ -30,6 +30,13 @@ was issued (the heuristic's way of turning); the
 distance from ownship to the zone centre at first sight; and the heading change actually flown between the
 observation at first sight and the last one (|Δψ|, route-following turns included).
 
+**Could it get out?** At first sight each flight is also put through a kinematic test: a turn to the better
+side, started at once and held until the aircraft has turned 180°, at its present speed, for 120 s, checked
+against the zone's P_H along the path — once at the fastest turn of the 7 actions (5° per 5-s step, 1°/s)
+and once at the vehicle's own turn rate (6–9°/s, at which a reroute is flown). No acceleration and no wind:
+an aircraft that is still speeding up after departure turns wider than this, so the counts are upper bounds.
+The outcome and the test are reported by the distance from the zone's centre at first sight.
+
 Prints a table per agent; ``--json`` prints one JSON line instead.
 
     python tools/nofly_encounters.py --agents heuristic,d2mav-a --days 3
@@ -63,6 +70,7 @@ from sim_server.episode import build_config, parse_energy
 
 TURN_ACTIONS = frozenset(np.flatnonzero(TURN_DEG != 0.0).tolist())  # 0, 1, 3, 4: they change the heading
 DEPARTURE_STEPS = 1  # decision steps from spawn within which a first sight counts as "at departure"
+ESCAPE_HORIZON_S = 120  # seconds of turning flight checked for the kinematic "could it get out" test
 SIGHT_BINS_M = (0.0, 1000.0, 2000.0, 4000.0, float("inf"))  # distance from the zone's centre at first sight
 MAX_TURN = float(np.abs(TURN_DEG).max())  # 5° per decision step: the fastest turn the 7 actions allow
 
@@ -85,6 +93,8 @@ class Encounter:
     terminal: int = -1
     k_end: int = -1
     k_spawn: int = -1
+    escapable_action_rate: bool = False  # a turn at ±5° per decision step (1°/s) from first sight clears the zone
+    escapable_vehicle_rate: bool = False  # a turn at the vehicle's own rate (6–9°/s, a reroute's) clears it
 
 
 class SightRecorder(Agent):
@@ -106,6 +116,7 @@ class SightRecorder(Agent):
         self.c_probe = ([lay.index[f"wpt{j}_p_hazard"] for j in range(1, N_WPT + 1)]
                         + [lay.index[f"ring{j:02d}_p_hazard"] for j in range(N_THETA)] + [lay.index["own_p_hazard"]])
         self.c_heading = lay.index["heading"]
+        self.c_tas = lay.index["tas_h"]
         ang = np.radians(np.arange(N_THETA) * (360.0 / N_THETA))  # absolute bearings, as the kernel's ring
         r = float(sim.config.r_field_m)
         self.ring_dx, self.ring_dy = r * np.sin(ang), r * np.cos(ang)
@@ -143,13 +154,22 @@ class SightRecorder(Agent):
             return
         acts = np.asarray(out.actions)
         dist, _ = sim.hazards.nearest(ep[track], x[track], y[track], NOFLY)
+        new = np.array([int(rows[i]) not in self.encounters for i in track], dtype=bool)
+        esc_action = esc_vehicle = np.zeros(len(track), dtype=bool)
+        if new.any():
+            sl, hd = slots[track[new]], obs[track[new], self.c_heading]
+            v = np.maximum(obs[track[new], self.c_tas], 1.0)
+            esc_action, esc_vehicle = np.zeros(len(track), dtype=bool), np.zeros(len(track), dtype=bool)
+            esc_action[new] = self._escapable(st.ep[sl], st.x[sl], st.y[sl], hd, v, np.full(len(sl), MAX_TURN / 5.0))
+            esc_vehicle[new] = self._escapable(st.ep[sl], st.x[sl], st.y[sl], hd, v, st.turn_rate[sl])
         for n, i in enumerate(track.tolist()):
             row = int(rows[i])
             e = self.encounters.get(row)
             hdg = float(obs[i, self.c_heading])
             if e is None:
                 e = Encounter(k_first=sim.k, via="waypoint" if by_wpt[i] else "ring", dist_first_m=float(dist[n]),
-                              heading_first=hdg)
+                              heading_first=hdg, escapable_action_rate=bool(esc_action[n]),
+                              escapable_vehicle_rate=bool(esc_vehicle[n]))
                 self.encounters[row] = e
                 self.sighted[row] = True
             e.heading_last = hdg
@@ -161,6 +181,22 @@ class SightRecorder(Agent):
             if a in TURN_ACTIONS and e.k_first_turn < 0:
                 e.k_first_turn = sim.k
             e.reroutes += int(i in out.reroutes)
+
+    def _escapable(self, ep: np.ndarray, x: np.ndarray, y: np.ndarray, heading: np.ndarray, tas: np.ndarray,
+                   rate: np.ndarray) -> np.ndarray:
+        """Whether a turn started now, at ``rate`` [deg/s] to the better side and held until the aircraft has
+        turned 180°, at the present speed, keeps every point of the next ``ESCAPE_HORIZON_S`` seconds at a
+        no-fly P_H ≤ β. Kinematics only (no acceleration, no wind): at departure the aircraft still speeds up,
+        which widens its turns, so this is an upper bound of what the turn can do."""
+        t = np.arange(1, ESCAPE_HORIZON_S + 1, dtype=np.float64)
+        ok = np.zeros(len(x), dtype=bool)
+        for side in (-1.0, 1.0):
+            turned = np.minimum(rate[:, None] * t, 180.0)  # (n, T) degrees turned at each second
+            psi = np.radians(heading[:, None] + side * turned)
+            px = x[:, None] + np.cumsum(tas[:, None] * np.sin(psi), axis=1)
+            py = y[:, None] + np.cumsum(tas[:, None] * np.cos(psi), axis=1)
+            ok |= self.sim.hazards.field(ep, px, py, kind=NOFLY).max(axis=1) <= self.beta
+        return ok
 
     def finish(self) -> tuple[list[Encounter], np.ndarray]:
         """The encounters with their terminal states filled in, and every finished flight's terminal code."""
@@ -234,6 +270,8 @@ def summarise(enc: list[Encounter], term: np.ndarray, dt: float) -> dict[str, An
         g = [e for e in enc if lo <= e.dist_first_m < hi]
         label = f"{lo / 1000:g}-{hi / 1000:g} km" if np.isfinite(hi) else f">{lo / 1000:g} km"
         by_distance[label] = {"saw": len(g), "no_fly": sum(e.terminal == NO_FLY for e in g),
+                              "escapable_action_rate": sum(e.escapable_action_rate for e in g),
+                              "escapable_vehicle_rate": sum(e.escapable_vehicle_rate for e in g),
                               # seen from the flight's first decision: the zone lies at its departure vertiport
                               "at_departure": sum(e.k_first - e.k_spawn <= DEPARTURE_STEPS for e in g)}
     return {
@@ -287,7 +325,10 @@ def table(doc: dict[str, Any]) -> str:
     for a in agents:
         cells = ", ".join(f"{k}: {v['no_fly']}/{v['saw']} ({v['at_departure']} at departure)"
                           for k, v in doc["agents"][a]["by_sight_distance"].items())
+        esc = ", ".join(f"{k}: {v['escapable_action_rate']} at 1°/s, {v['escapable_vehicle_rate']} at the vehicle's"
+                        for k, v in doc["agents"][a]["by_sight_distance"].items())
         lines.append(f"  {a}: {cells}")
+        lines.append(f"    could get out by turning from first sight (kinematics): {esc}")
     lines.append(f"\n{doc['wall_time_s']:.0f} s")
     return "\n".join(lines)
 

@@ -31,6 +31,10 @@ def test_encounters_are_counted_consistently_with_the_observation(capsys) -> Non
     assert sum(b["saw"] for b in s["by_sight_distance"].values()) == s["saw_zone"]
     assert sum(b["no_fly"] for b in s["by_sight_distance"].values()) == s["saw_then_no_fly"]
     assert s["no_fly"]["flights"] + s["avoided"]["flights"] == s["saw_zone"]
+    # the kinematic test: a turn at the vehicle's 6-9 deg/s gets out at least as often as one at 1 deg/s
+    bins = s["by_sight_distance"].values()
+    assert all(b["escapable_action_rate"] <= b["escapable_vehicle_rate"] <= b["saw"] for b in bins)
+    assert sum(b["escapable_vehicle_rate"] for b in bins) > 0
     # the heuristic answers a zone with a reroute, never with a heading action
     assert s["avoided"]["any_reroute"] > 0.9 and s["avoided"]["any_heading_change"] == 0
     assert doc["beta"] == 0.2 and doc["nofly_zones_per_day"] == 1
