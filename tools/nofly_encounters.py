@@ -155,11 +155,10 @@ class SightRecorder(Agent):
         acts = np.asarray(out.actions)
         dist, _ = sim.hazards.nearest(ep[track], x[track], y[track], NOFLY)
         new = np.array([int(rows[i]) not in self.encounters for i in track], dtype=bool)
-        esc_action = esc_vehicle = np.zeros(len(track), dtype=bool)
-        if new.any():
+        esc_action, esc_vehicle = np.zeros(len(track), dtype=bool), np.zeros(len(track), dtype=bool)
+        if new.any():  # the kinematic test, once per flight, at its first sight
             sl, hd = slots[track[new]], obs[track[new], self.c_heading]
             v = np.maximum(obs[track[new], self.c_tas], 1.0)
-            esc_action, esc_vehicle = np.zeros(len(track), dtype=bool), np.zeros(len(track), dtype=bool)
             esc_action[new] = self._escapable(st.ep[sl], st.x[sl], st.y[sl], hd, v, np.full(len(sl), MAX_TURN / 5.0))
             esc_vehicle[new] = self._escapable(st.ep[sl], st.x[sl], st.y[sl], hd, v, st.turn_rate[sl])
         for n, i in enumerate(track.tolist()):
