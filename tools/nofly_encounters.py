@@ -59,6 +59,7 @@ from agent_client.agents.base import Agent, AgentOutput, ObservationBatch
 from agent_client.cli.eval import MAX_CHUNK_DAYS, check_held_out, split_agents
 from agent_client.local import run_local
 from sim_server.core.actions import TURN_DEG
+from sim_server.core.config import SimConfig
 from sim_server.core.days import evaluation_days
 from sim_server.core.features import N_THETA, N_WPT
 from sim_server.core.hazards import NOFLY
@@ -159,7 +160,8 @@ class SightRecorder(Agent):
         if new.any():  # the kinematic test, once per flight, at its first sight
             sl, hd = slots[track[new]], obs[track[new], self.c_heading]
             v = np.maximum(obs[track[new], self.c_tas], 1.0)
-            esc_action[new] = self._escapable(st.ep[sl], st.x[sl], st.y[sl], hd, v, np.full(len(sl), MAX_TURN / 5.0))
+            action_rate = np.full(len(sl), MAX_TURN / self.sim.config.decision_dt_s)  # 5° per step [deg/s]
+            esc_action[new] = self._escapable(st.ep[sl], st.x[sl], st.y[sl], hd, v, action_rate)
             esc_vehicle[new] = self._escapable(st.ep[sl], st.x[sl], st.y[sl], hd, v, st.turn_rate[sl])
         for n, i in enumerate(track.tolist()):
             row = int(rows[i])
@@ -210,8 +212,9 @@ class SightRecorder(Agent):
 
 
 def fly(agent: Agent, task: str, energy: tuple[float, float], days: list[int], seed: int, scenario_name: str,
-        window_h: float | None) -> tuple[list[Encounter], np.ndarray, float, int]:
-    """Fly ``days`` with ``agent`` (batches of at most MAX_CHUNK_DAYS days, as ``aamcm eval``)."""
+        window_h: float | None) -> tuple[list[Encounter], np.ndarray, SimConfig]:
+    """Fly ``days`` with ``agent`` (batches of at most MAX_CHUNK_DAYS days, as ``aamcm eval``); the encounters,
+    every finished flight's terminal code, and the configuration flown."""
     scenario = agent.context.scenario
     cfg = build_config(task, scenario=scenario_name, energy=energy, placement="busiest", window_h=window_h,
                        overrides={"record_tracks": False})
@@ -227,7 +230,7 @@ def fly(agent: Agent, task: str, energy: tuple[float, float], days: list[int], s
                   file=sys.stderr)
         encounters += enc
         terms.append(term)
-    return encounters, np.concatenate(terms), float(cfg.decision_dt_s), int(cfg.hazards.nofly)
+    return encounters, np.concatenate(terms), cfg
 
 
 def _spread(v: Sequence[float], digits: int = 0) -> dict[str, float] | None:
@@ -361,11 +364,10 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     doc: dict[str, Any] = {"task": task, "energy_kwh": list(energy), "days": a.days, "seed": a.seed, "agents": {}}
     for spec in agents:
-        enc, term, dt, n_zones = fly(made[spec], task, energy, list(range(dr.start, dr.stop)), a.seed, a.scenario,
-                                     a.window_h)
-        doc["agents"][spec] = summarise(enc, term, dt)
-    cfg = build_config(task, scenario=a.scenario)
-    doc.update(beta=float(cfg.hazards.nofly_beta), nofly_zones_per_day=n_zones,
+        enc, term, cfg = fly(made[spec], task, energy, list(range(dr.start, dr.stop)), a.seed, a.scenario,
+                             a.window_h)
+        doc["agents"][spec] = summarise(enc, term, float(cfg.decision_dt_s))
+    doc.update(beta=float(cfg.hazards.nofly_beta), nofly_zones_per_day=int(cfg.hazards.nofly),
                wall_time_s=round(time.perf_counter() - t0, 1))
     print(json.dumps(doc) if a.json else table(doc))
     return 0
