@@ -38,6 +38,16 @@ def parse_energy(text: str) -> tuple[float, float]:
     return lo, hi
 
 
+def parse_turns(text: str) -> tuple[float, ...]:
+    """``"-30,-5,0,5,30"`` -> the heading changes [deg per decision step] of the turning actions 0..4 (an
+    ablation of the paper's −5, −1, 0, +1, +5: docs/model.md#5-actions); ConfigError naming the problem."""
+    try:
+        turns = tuple(float(x) for x in str(text).split(","))
+    except ValueError:
+        raise ConfigError(f"turns must be five comma-separated degrees (e.g. -30,-5,0,5,30), not {text!r}") from None
+    return SimConfig(turn_deg=turns).turn_deg  # the config's own check: five finite values in [-180, 180]
+
+
 def build_config(
     task: str = "T3",
     *,

@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from protocol.vocabulary import TURN_DEG
 from sim_server.core.days import evaluation_days
 from sim_server.core.tasks import TASKS
 
@@ -47,6 +48,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "first agent)")
     p.add_argument("--out", default="out/eval", metavar="DIR", help="output folder (default: %(default)s)")
     p.add_argument("--scenario", default="nyc", metavar="NAME|PATH", help="scenario (default: %(default)s)")
+    p.add_argument("--turns", default=None, metavar="L5,L1,H,R1,R5",
+                   help="ablation of the MDP: heading change [deg per decision step] of the five turning actions "
+                        "instead of the paper's -5,-1,0,1,5 (write --turns=-30,-5,0,5,30); every agent flies it, "
+                        "and a DRL checkpoint trained with another set is refused")
     p.add_argument("--zero-population", action="store_true",
                    help="T5: fly ground risk over a zero-population raster (nobody on the ground, every P_c 0), "
                         "for a scenario that no population covers; every output says so")
@@ -88,7 +93,7 @@ def parse_args(args: argparse.Namespace) -> dict[str, Any]:
     from agent_client.agents import AgentContext, available, make_agent, parse_kind
     from plugins.ground_risk import population_summary
     from sim_server.core.scenario import load_scenario
-    from sim_server.episode import build_config, parse_energy
+    from sim_server.episode import build_config, parse_energy, parse_turns
     from sim_server.summary import ground_risk_block
 
     task = str(args.task).upper()
@@ -107,6 +112,7 @@ def parse_args(args: argparse.Namespace) -> dict[str, Any]:
         if not 0 < window_h <= 24:
             raise ValueError(f"--window-h must be in (0, 24], got {window_h}")
     chunk = _int(args.chunk, "--chunk", 1) if args.chunk is not None else None
+    turns = parse_turns(args.turns) if getattr(args, "turns", None) is not None else TURN_DEG
     agents = split_agents(args.agents)
     if not agents:
         raise ValueError("--agents is empty")
@@ -120,8 +126,9 @@ def parse_args(args: argparse.Namespace) -> dict[str, Any]:
             raise ValueError(f"unknown agent kind {kind!r}; available: {', '.join(sorted(kinds))}")
         agent = make_agent(spec, AgentContext(scenario, task))  # options and checkpoints fail here, not in a worker
         check_held_out(spec, getattr(agent, "trained_on", []), evaluation_days(days, seed))
+        check_turns(spec, getattr(agent, "trained_turns", None), turns)
     zero = bool(getattr(args, "zero_population", False))
-    cfg = build_config(task, scenario=args.scenario, zero_population=zero)
+    cfg = build_config(task, scenario=args.scenario, zero_population=zero, overrides={"turn_deg": turns})
     population = population_summary(cfg, scenario)  # refuses, here, a T5 scenario that no population covers
     if getattr(args, "baseline", None) is not None:
         baseline = args.baseline.strip()
@@ -131,7 +138,8 @@ def parse_args(args: argparse.Namespace) -> dict[str, Any]:
         baseline = "heuristic" if "heuristic" in agents else agents[0]
     return {"task": task, "days": days, "workers": workers, "seed": seed, "energy": energy, "window_h": window_h,
             "chunk": chunk, "agents": agents, "baseline": baseline, "scenario": args.scenario, "out": Path(args.out),
-            "zero_population": zero, "ground_risk": ground_risk_block(task, cfg.to_dict(), population)}
+            "zero_population": zero, "turn_deg": turns,
+            "ground_risk": ground_risk_block(task, cfg.to_dict(), population)}
 
 
 def check_held_out(spec: str, trained_on: list, flown: Any) -> None:
@@ -140,6 +148,15 @@ def check_held_out(spec: str, trained_on: list, flown: Any) -> None:
         if r.overlaps(flown):
             raise ValueError(f"{spec}: its checkpoint was trained on {r}, which overlaps the evaluation's {flown}; "
                              f"evaluate on other days (--seed) or retrain on the training stream")
+
+
+def check_turns(spec: str, trained: tuple[float, ...] | None, flown: tuple[float, ...]) -> None:
+    """Refuse a policy trained with another action set (``aamcm train --turns``) than the one flown: its action
+    indices would mean other turns."""
+    if trained is not None and tuple(trained) != tuple(flown):
+        had, flies = (",".join(f"{d:g}" for d in t) for t in (trained, flown))
+        raise ValueError(f"{spec}: its checkpoint was trained with turns {had} deg, not the {flies} this evaluation "
+                         f"flies; evaluate it with --turns={had}")
 
 
 def chunk_days(days: int, n_agents: int, workers: int, chunk: int | None = None) -> int:
@@ -170,7 +187,8 @@ def run_chunk(job: dict[str, Any], progress=None) -> dict[str, Any]:
     tracks = 0 in days
     scenario = load_scenario(job["scenario"])
     cfg = build_config(job["task"], scenario=job["scenario"], energy=job["energy"], placement="busiest",
-                       window_h=job["window_h"], overrides={"record_tracks": tracks},
+                       window_h=job["window_h"],
+                       overrides={"record_tracks": tracks, "turn_deg": job.get("turn_deg", TURN_DEG)},
                        zero_population=job.get("zero_population", False))
     sim = Simulation(cfg, scenario, [EpisodeSpec(job["seed"], d) for d in days])
     agent = make_agent(job["agent"], AgentContext(scenario, job["task"]))
@@ -275,7 +293,8 @@ def evaluate(opts: dict[str, Any], show_progress: bool = True, figures: bool = T
             jobs.append({"index": len(jobs), "agent": agent, "days": list(range(start, min(days, start + chunk))),
                          "task": opts["task"], "energy": opts["energy"], "seed": opts["seed"],
                          "scenario": opts["scenario"], "window_h": opts["window_h"],
-                         "zero_population": opts.get("zero_population", False)})
+                         "zero_population": opts.get("zero_population", False),
+                         "turn_deg": opts.get("turn_deg", TURN_DEG)})
     # longest first (an agent that acts costs several times the nominal one), so the workers finish together
     jobs.sort(key=lambda j: (parse_kind(j["agent"])[0] == "nominal", j["index"]))
     results = _run_jobs(jobs, opts["workers"], float(days * len(agents)), show_progress)
@@ -313,7 +332,8 @@ def evaluate(opts: dict[str, Any], show_progress: bool = True, figures: bool = T
     extra = {"scenario": opts["scenario"], "workers": opts["workers"], "chunk_days": chunk, "fleet": fleet,
              "window_h": window_h, "hazard_placement": "busiest", "n_boot": 1000, "baseline": base,
              "comparisons": comparisons, "comparisons_loss_of_control": comparisons_loc,
-             "per_day_terminal_counts": per_day, "day0_hazards": hazards}
+             "per_day_terminal_counts": per_day, "day0_hazards": hazards,
+             "turn_deg": list(opts.get("turn_deg", TURN_DEG))}
     if "ground_risk" in opts:
         extra["ground_risk"] = opts["ground_risk"]
     doc = results_document(cols, task=opts["task"], days=days, energy_kwh=opts["energy"], seed=opts["seed"],

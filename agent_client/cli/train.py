@@ -9,6 +9,7 @@ import argparse
 import math
 
 from sim_server.core.tasks import TASKS
+from sim_server.episode import parse_turns
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -44,6 +45,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="start the first task from the weights of CKPT (a best.pt or a shipped policy of the same "
                         "algorithm and network): fine-tuning. The days CKPT saw stay the new checkpoints' "
                         "(inherited_days), so aamcm eval refuses them too; another algorithm or network is refused")
+    p.add_argument("--turns", default=None, metavar="L5,L1,H,R1,R5",
+                   help="ablation of the MDP: heading change [deg per decision step] of the five turning actions "
+                        "instead of the paper's -5,-1,0,1,5 (write --turns=-30,-5,0,5,30). Recorded in every "
+                        "checkpoint; aamcm eval flies the policy only with the same --turns")
     p.add_argument("--seed", type=int, default=0, metavar="S")
     p.add_argument("--device", default=None, metavar="cpu|cuda", help="torch device (default: cpu)")
     p.add_argument("--threads", type=int, default=None, metavar="N",
@@ -118,13 +123,14 @@ def run(args: argparse.Namespace) -> int:
         minutes, task_minutes = parse_per_task(args.minutes, "--minutes", float, tasks)
         if minutes is not None:
             task_minutes = {t: task_minutes.get(t, minutes) for t in tasks}
+        overrides = {} if args.turns is None else {"turn_deg": parse_turns(args.turns)}
         targs = T.TrainArgs(algo=args.algo, tasks=tasks, out=out, iterations=20_000 if iters is None else iters,
                             task_iterations=task_iters, task_minutes=task_minutes, episodes=args.episodes,
                             eval_every=args.eval_every, eval_days=args.eval_days, train_days=args.train_days,
                             train_hazards=args.train_hazards, init=args.init, seed=args.seed,
                             device=args.device or "cpu",
                             threads=1 if args.threads is None else args.threads,
-                            window_h=args.window_h, fleet=args.fleet, progress=progress,
+                            window_h=args.window_h, fleet=args.fleet, overrides=overrides, progress=progress,
                             tensorboard=not args.no_tensorboard,
                             command=shlex.join(["aamcm", *getattr(args, "argv", sys.argv[1:])]))
         T.check_args(targs)  # before torch is imported

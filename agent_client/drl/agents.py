@@ -29,7 +29,7 @@ from sim_server.core.errors import ConfigError
 from sim_server.core.features import normalise
 
 from ..agents.base import Agent, AgentContext, AgentOutput, ObservationBatch
-from .checkpoints import checkpoint_days
+from .checkpoints import checkpoint_days, checkpoint_turns
 from .inference import GreedyPolicy
 
 log = logging.getLogger(__name__)
@@ -111,6 +111,7 @@ class PolicyAgent(Agent):
         self.device = torch.device(device)
         self.info: dict[str, Any] = {}
         self.trained_on: list = []
+        self.trained_turns: tuple[float, ...] | None = None  # actions 0..4 [deg]; None: an in-memory policy
         if policy is None:
             if not checkpoint:
                 checkpoint = self.checkpoint = str(shipped_policy(self.kind))
@@ -122,6 +123,7 @@ class PolicyAgent(Agent):
             policy = policy_from_checkpoint(ckpt, self.device)
             self.info = {k: ckpt.get(k) for k in ("task", "iteration", "eval_score")}
             self.trained_on = checkpoint_days(ckpt)  # DayRanges; aamcm eval refuses overlapping days
+            self.trained_turns = checkpoint_turns(ckpt)  # aamcm eval refuses another action set
             if ckpt.get("task") and ckpt["task"] != context.task:
                 log.info("%s: checkpoint trained on %s, flying %s", self.kind, ckpt["task"], context.task)
         self.policy = policy

@@ -1,4 +1,5 @@
-"""What a training checkpoint says about its policy's data: the traffic days it was trained and selected on.
+"""What a training checkpoint says about its policy's data: the traffic days it was trained and selected on, and
+the action set (heading change of the turning actions) it learned to use.
 
 Its own module because both sides need it: :mod:`agent_client.drl.train` writes the provenance into the
 checkpoints and the agents (:mod:`agent_client.drl.agents`) read it back, so that ``aamcm eval`` can refuse to
@@ -9,6 +10,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from protocol.vocabulary import TURN_DEG
 from sim_server.core.days import DayRange
 
 
@@ -24,3 +26,10 @@ def checkpoint_days(ckpt: dict[str, Any]) -> list[DayRange]:
     ta = ckpt.get("train_args") or {}
     seed, n, e = int(ta.get("seed", 0)), int(ta.get("train_days", 40)), int(ta.get("eval_days", 10))
     return [DayRange(seed, 0, n), DayRange(seed, n, n + e)]
+
+
+def checkpoint_turns(ckpt: dict[str, Any]) -> tuple[float, ...]:
+    """The heading changes [deg per decision step] of actions 0..4 the policy was trained with: its run's
+    ``turn_deg`` override (``aamcm train --turns``), else the paper's."""
+    overrides = (ckpt.get("train_args") or {}).get("overrides") or {}
+    return tuple(float(d) for d in overrides.get("turn_deg", TURN_DEG))

@@ -7,8 +7,11 @@ Configs are frozen; derive variants with :func:`dataclasses.replace` or :func:`w
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from typing import Any
+
+from protocol.vocabulary import TURN_DEG
 
 from .errors import ConfigError
 
@@ -164,6 +167,10 @@ class SimConfig:
     """On its final leg a route-following aircraft flies no faster than this fraction of the speed at which its
     turn circle still passes through the vertiport (v = ω·d / (2·|sin β|), d the distance, β the bearing error),
     so that it can never orbit its destination with a turn radius larger than d_goal."""
+    turn_deg: tuple[float, ...] = TURN_DEG
+    """Heading change per decision step [deg] of the turning actions 0..4 (the paper's −5°, −1°, 0°, +1°, +5°:
+    at most 1 °/s). Another set is an ablation of the MDP (docs/model.md#5-actions), never the benchmark's
+    default; a DRL checkpoint records the set it trained with and is flown only with that set."""
     max_route_len: int = 64
     """Capacity of a route (waypoints) per aircraft."""
     record_tracks: bool = True
@@ -188,6 +195,12 @@ class SimConfig:
             raise ConfigError(f"fleet_size must be >= 1, got {self.traffic.fleet_size}")
         if not self.hazards.placement_margin_m >= 0:
             raise ConfigError(f"hazards.placement_margin_m must be >= 0 m, got {self.hazards.placement_margin_m}")
+        t = self.turn_deg
+        if len(t) != len(TURN_DEG) or not all(isinstance(d, (int, float)) and math.isfinite(d) and abs(d) <= 180
+                                              for d in t):
+            raise ConfigError(f"turn_deg must be {len(TURN_DEG)} finite heading changes in [-180, 180] deg "
+                              f"(one per turning action), got {t!r}")
+        object.__setattr__(self, "turn_deg", tuple(float(d) for d in t))  # a list (JSON, a run file) too
         h = self.hazards
         if h.loss_of_control + h.nofly > h.max_hazards:
             raise ConfigError(f"{h.loss_of_control} loss-of-control fields + {h.nofly} no-fly zones at reset: "
@@ -217,7 +230,7 @@ class SimConfig:
                 raise ConfigError(f"unknown config key {k!r}")
             if k in kinds:
                 kw[k] = _build(kinds[k], v, k)
-            elif k == "plugins":
+            elif k in ("plugins", "turn_deg"):
                 kw[k] = tuple(v)
             else:
                 kw[k] = v

@@ -20,7 +20,7 @@ import numpy as np
 
 from . import kernel as K
 from . import terminal as T
-from .actions import N_ACTIONS, TURN_DEG, UNSET, Reroute
+from .actions import N_ACTIONS, UNSET, Reroute
 from .config import SimConfig
 from .episodes import STREAM_BATTERY, STREAM_DRAWS, STREAM_HAZARD, STREAM_TRAFFIC, STREAM_WIND, EpisodeSpec
 from .errors import ActionError, ConfigError
@@ -104,6 +104,7 @@ class Simulation:
         rc = config.reward
         self._reward_values = np.array([getattr(rc, name) for name in K.REWARD_VALUES])
         self._reward_use = np.array([getattr(rc, name) for name in K.REWARD_SWITCHES])
+        self._turn_deg = np.array(config.turn_deg, dtype=np.float64)  # actions 0..4 [deg per decision step]
         self.commands = self._collect_commands()
         self.reset(episodes or [EpisodeSpec()])
 
@@ -336,7 +337,7 @@ class Simulation:
                 a = np.ascontiguousarray(a, dtype=np.int64)
             elif not K.actions_in_range(a):
                 raise ActionError(f"actions must be in [-1, {N_ACTIONS - 1}], got range [{a.min()}, {a.max()}]")
-        K.apply_actions(st.f, st.i, st.c, st.b, st.route_xy, a, TURN_DEG)
+        K.apply_actions(st.f, st.i, st.c, st.b, st.route_xy, a, self._turn_deg)
         self._rerouted.fill(False)
         for s, r in (reroutes or {}).items():
             self.reroute(int(s), r)
