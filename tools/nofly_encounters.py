@@ -32,7 +32,8 @@ observation at first sight and the last one (|Δψ|, route-following turns inclu
 
 **Could it get out?** At first sight each flight is also put through a kinematic test: a turn to the better
 side, started at once and held until the aircraft has turned 180°, at its present speed, for 120 s, checked
-against the zone's P_H along the path — once at the fastest turn of the 7 actions (5° per 5-s step, 1°/s)
+against the zone's P_H along the path — once at the fastest turn of the 7 actions (5° per 5-s step, 1°/s;
+the largest of ``--turns`` when the action set is the ablation's)
 and once at the vehicle's own turn rate (6–9°/s, at which a reroute is flown). No acceleration and no wind:
 an aircraft that is still speeding up after departure turns wider than this, so the counts are upper bounds.
 The outcome and the test are reported by the distance from the zone's centre at first sight.
@@ -56,9 +57,9 @@ import numpy as np
 
 from agent_client.agents import AgentContext, make_agent
 from agent_client.agents.base import Agent, AgentOutput, ObservationBatch
-from agent_client.cli.eval import MAX_CHUNK_DAYS, check_held_out, split_agents
+from agent_client.cli.eval import MAX_CHUNK_DAYS, check_held_out, check_turns, split_agents
 from agent_client.local import run_local
-from sim_server.core.actions import TURN_DEG
+from protocol.vocabulary import TURN_DEG
 from sim_server.core.config import SimConfig
 from sim_server.core.days import evaluation_days
 from sim_server.core.features import N_THETA, N_WPT
@@ -67,13 +68,11 @@ from sim_server.core.scenario import load_scenario
 from sim_server.core.simulation import EpisodeSpec, Simulation
 from sim_server.core.tasks import TASKS
 from sim_server.core.terminal import NO_FLY, REACHED_VERTIPORT, TERMINAL_STATES
-from sim_server.episode import build_config, parse_energy
+from sim_server.episode import build_config, parse_energy, parse_turns
 
-TURN_ACTIONS = frozenset(np.flatnonzero(TURN_DEG != 0.0).tolist())  # 0, 1, 3, 4: they change the heading
 DEPARTURE_STEPS = 1  # decision steps from spawn within which a first sight counts as "at departure"
 ESCAPE_HORIZON_S = 120  # seconds of turning flight checked for the kinematic "could it get out" test
 SIGHT_BINS_M = (0.0, 1000.0, 2000.0, 4000.0, float("inf"))  # distance from the zone's centre at first sight
-MAX_TURN = float(np.abs(TURN_DEG).max())  # 5° per decision step: the fastest turn the 7 actions allow
 
 
 @dataclass
@@ -116,6 +115,10 @@ class SightRecorder(Agent):
         self.c_wdy = [lay.index[f"wpt{j}_dy"] for j in range(1, N_WPT + 1)]
         self.c_probe = ([lay.index[f"wpt{j}_p_hazard"] for j in range(1, N_WPT + 1)]
                         + [lay.index[f"ring{j:02d}_p_hazard"] for j in range(N_THETA)] + [lay.index["own_p_hazard"]])
+        turn = np.asarray(sim.config.turn_deg)  # the paper's -5, -1, 0, +1, +5 unless --turns (an ablation)
+        self.turn_deg = turn
+        self.turn_actions = frozenset(np.flatnonzero(turn != 0.0).tolist())  # 0, 1, 3, 4: they change the heading
+        self.max_turn = float(np.abs(turn).max())  # 5° per decision step: the fastest turn the actions allow
         self.c_heading = lay.index["heading"]
         self.c_tas = lay.index["tas_h"]
         ang = np.radians(np.arange(N_THETA) * (360.0 / N_THETA))  # absolute bearings, as the kernel's ring
@@ -160,7 +163,7 @@ class SightRecorder(Agent):
         if new.any():  # the kinematic test, once per flight, at its first sight
             sl, hd = slots[track[new]], obs[track[new], self.c_heading]
             v = np.maximum(obs[track[new], self.c_tas], 1.0)
-            action_rate = np.full(len(sl), MAX_TURN / self.sim.config.decision_dt_s)  # 5° per step [deg/s]
+            action_rate = np.full(len(sl), self.max_turn / self.sim.config.decision_dt_s)  # 5° per step [deg/s]
             esc_action[new] = self._escapable(st.ep[sl], st.x[sl], st.y[sl], hd, v, action_rate)
             esc_vehicle[new] = self._escapable(st.ep[sl], st.x[sl], st.y[sl], hd, v, st.turn_rate[sl])
         for n, i in enumerate(track.tolist()):
@@ -176,10 +179,10 @@ class SightRecorder(Agent):
             e.heading_last = hdg
             a = int(acts[i])
             e.actions[a] = e.actions.get(a, 0) + 1
-            e.turns += int(a in TURN_ACTIONS)
-            e.full_rate += int(a in TURN_ACTIONS and abs(TURN_DEG[a]) == MAX_TURN)
+            e.turns += int(a in self.turn_actions)
+            e.full_rate += int(a in self.turn_actions and abs(self.turn_deg[a]) == self.max_turn)
             e.steps += 1
-            if a in TURN_ACTIONS and e.k_first_turn < 0:
+            if a in self.turn_actions and e.k_first_turn < 0:
                 e.k_first_turn = sim.k
             e.reroutes += int(i in out.reroutes)
 
@@ -212,12 +215,12 @@ class SightRecorder(Agent):
 
 
 def fly(agent: Agent, task: str, energy: tuple[float, float], days: list[int], seed: int, scenario_name: str,
-        window_h: float | None) -> tuple[list[Encounter], np.ndarray, SimConfig]:
+        window_h: float | None, turn_deg: Sequence[float] = TURN_DEG) -> tuple[list[Encounter], np.ndarray, SimConfig]:
     """Fly ``days`` with ``agent`` (batches of at most MAX_CHUNK_DAYS days, as ``aamcm eval``); the encounters,
     every finished flight's terminal code, and the configuration flown."""
     scenario = agent.context.scenario
     cfg = build_config(task, scenario=scenario_name, energy=energy, placement="busiest", window_h=window_h,
-                       overrides={"record_tracks": False})
+                       overrides={"record_tracks": False, "turn_deg": tuple(turn_deg)})
     encounters: list[Encounter] = []
     terms: list[np.ndarray] = []
     for start in range(0, len(days), MAX_CHUNK_DAYS):
@@ -317,7 +320,7 @@ def table(doc: dict[str, Any]) -> str:
             ("seconds sight -> end", "seconds_sight_to_end"), ("first sight via a waypoint", "first_sight_waypoint"),
             ("first sight via ring only", "first_sight_ring_only"), ("any heading change (turn)", "any_heading_change"),
             ("any reroute", "any_reroute"), ("decision steps sight -> 1st turn", "steps_sight_to_first_turn"),
-            ("steps turning at 5 deg/step", "full_rate_step_share"),
+            (f"steps turning at {doc['max_turn_deg']:g} deg/step", "full_rate_step_share"),
             ("dist. to centre at sight [m]", "dist_first_sight_m"),
             ("|heading change flown| [deg]", "abs_heading_flown_deg")]
     for label, key in rows:
@@ -327,7 +330,8 @@ def table(doc: dict[str, Any]) -> str:
     for a in agents:
         cells = ", ".join(f"{k}: {v['no_fly']}/{v['saw']} ({v['at_departure']} at departure)"
                           for k, v in doc["agents"][a]["by_sight_distance"].items())
-        esc = ", ".join(f"{k}: {v['escapable_action_rate']} at 1°/s, {v['escapable_vehicle_rate']} at the vehicle's"
+        rate = f"{doc['max_turn_deg'] / doc['decision_dt_s']:g}°/s"
+        esc = ", ".join(f"{k}: {v['escapable_action_rate']} at {rate}, {v['escapable_vehicle_rate']} at the vehicle's"
                         for k, v in doc["agents"][a]["by_sight_distance"].items())
         lines.append(f"  {a}: {cells}")
         lines.append(f"    could get out by turning from first sight (kinematics): {esc}")
@@ -344,6 +348,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0, help="traffic seed (default: %(default)s)")
     p.add_argument("--scenario", default="nyc", help="scenario (default: %(default)s)")
     p.add_argument("--window-h", type=float, default=None, help="shorter window [h], for quick looks")
+    p.add_argument("--turns", default=None, metavar="L5,L1,H,R1,R5",
+                   help="the action-set ablation of aamcm eval --turns (write --turns=-30,-5,0,5,30)")
     p.add_argument("--json", action="store_true", help="print one JSON line instead of the table")
     a = p.parse_args(argv)
     task = a.task.upper()
@@ -352,6 +358,7 @@ def main(argv: list[str] | None = None) -> int:
     if a.days < 1:
         p.error("--days must be >= 1")
     energy = parse_energy(a.energy)
+    turns = parse_turns(a.turns) if a.turns is not None else TURN_DEG
     agents = split_agents(a.agents)
     if not agents:
         p.error("--agents is empty")
@@ -360,14 +367,20 @@ def main(argv: list[str] | None = None) -> int:
     made = {}
     for spec in agents:  # refuse a checkpoint trained or selected on these days, as aamcm eval does
         made[spec] = make_agent(spec, AgentContext(scenario, task))
-        check_held_out(spec, getattr(made[spec], "trained_on", []), dr)
+        try:
+            check_held_out(spec, getattr(made[spec], "trained_on", []), dr)
+            check_turns(spec, getattr(made[spec], "trained_turns", None), turns)
+        except ValueError as e:
+            p.error(str(e))
     t0 = time.perf_counter()
     doc: dict[str, Any] = {"task": task, "energy_kwh": list(energy), "days": a.days, "seed": a.seed, "agents": {}}
     for spec in agents:
         enc, term, cfg = fly(made[spec], task, energy, list(range(dr.start, dr.stop)), a.seed, a.scenario,
-                             a.window_h)
+                             a.window_h, turns)
         doc["agents"][spec] = summarise(enc, term, float(cfg.decision_dt_s))
     doc.update(beta=float(cfg.hazards.nofly_beta), nofly_zones_per_day=int(cfg.hazards.nofly),
+               turn_deg=list(cfg.turn_deg), max_turn_deg=max(abs(d) for d in cfg.turn_deg),
+               decision_dt_s=float(cfg.decision_dt_s),
                wall_time_s=round(time.perf_counter() - t0, 1))
     print(json.dumps(doc) if a.json else table(doc))
     return 0

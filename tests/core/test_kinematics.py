@@ -120,6 +120,33 @@ def test_turn_actions_persist(action: int, delta: float) -> None:
     assert st.n_actions[0] == 1  # one action chosen; re-applying it is not another
 
 
+def test_turn_set_is_a_config_value() -> None:
+    """``turn_deg`` (the action-set ablation, ``--turns``) sets the heading change of actions 0..4 per decision
+    step; the physics still caps the turn at the vehicle's rate (6 deg/s here: 30 deg in 5 s)."""
+    sim = make_sim("T1", turn_deg=[-30, -5, 0, 5, 40])  # a list, as from JSON, is kept as a tuple
+    assert sim.config.turn_deg == (-30.0, -5.0, 0.0, 5.0, 40.0)
+    assert type(sim.config).from_dict(sim.config.to_dict()).turn_deg == sim.config.turn_deg  # a recording's config
+    park(sim, hdg=90.0, tas=40.0)
+    st = sim.state
+    st.turn_rate[0] = 6.0
+    sim.set_turn_limits(np.array([0]))
+    step(sim, 0)
+    assert st.hdg[0] == pytest.approx(60.0)
+    step(sim, 1)
+    assert st.hdg[0] == pytest.approx(55.0)
+    step(sim, 4)  # +40 asked, 30 flown in one decision step at 6 deg/s
+    assert st.hdg[0] == pytest.approx(85.0)
+
+
+@pytest.mark.parametrize("bad", [(1.0, 2.0), (-5, -1, 0, 1, float("nan")), (-5, -1, 0, 1, 181), ("a", 0, 0, 0, 0)])
+def test_bad_turn_set_is_refused(bad) -> None:
+    from sim_server.core.errors import ConfigError
+    from sim_server.core.tasks import task_config
+
+    with pytest.raises(ConfigError, match="turn_deg must be 5 finite heading changes"):
+        task_config("T3", turn_deg=bad)
+
+
 def test_hold_heading_stops_a_turn_and_holds() -> None:
     sim = make_sim("T1")
     park(sim, hdg=10.0, tas=40.0)

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from agent_client.drl.checkpoints import checkpoint_days
+from agent_client.drl.checkpoints import checkpoint_days, checkpoint_turns
 from agent_client.drl.train import load_checkpoint_file
 from sim_server.cli import main
 from sim_server.core.days import TRAINING_START, VALIDATION_START, DayRange, evaluation_days, training_days
@@ -153,3 +153,31 @@ def test_init_fine_tunes_a_checkpoint_and_inherits_its_days(run, tmp_path, capsy
         assert main(["train", "--algo", "d2mav-a", "--init", str(init), "--out", str(tmp_path / "r2"), *QUICK]) == 2
         err = capsys.readouterr().err
         assert reason in err and len(err.strip().splitlines()) == 1 and not (tmp_path / "r2").exists()
+
+
+def test_action_set_ablation_is_recorded_and_flown_only_with_its_turns(run, tmp_path, capsys) -> None:
+    """``aamcm train --turns`` records its action set in the checkpoints; ``aamcm eval`` flies that policy only
+    with the same ``--turns`` and a paper-turn policy only without (exit 2, one line, nothing written)."""
+    out = tmp_path / "fast"
+    assert main(["train", "--algo", "d2mav-a", "--tasks", "T1", "--iterations", "1", "--eval-every", "1",
+                 "--train-days", "2", "--turns=-30,-5,0,5,30", "--out", str(out), *QUICK, *HP]) == 0
+    fast = out / "T1" / "best.pt"
+    assert checkpoint_turns(load_checkpoint_file(fast)) == (-30.0, -5.0, 0.0, 5.0, 30.0)
+    assert checkpoint_turns(load_checkpoint_file(run / "T1" / "best.pt")) == (-5.0, -1.0, 0.0, 1.0, 5.0)
+    base = ["eval", "--task", "T1", "--days", "1", "--workers", "1", "--window-h", "0.1", "--no-progress",
+            "--no-figures"]
+    capsys.readouterr()
+    assert main([*base, "--agents", f"heuristic,d2mav-a:{fast}", "--out", str(tmp_path / "bad")]) == 2
+    err = capsys.readouterr().err
+    assert "trained with turns -30,-5,0,5,30 deg, not the -5,-1,0,1,5" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "bad").exists()
+    assert main([*base, "--agents", f"d2mav-a:{run / 'T1' / 'best.pt'}", "--turns=-30,-5,0,5,30",
+                 "--out", str(tmp_path / "bad2")]) == 2
+    assert "evaluate it with --turns=-5,-1,0,1,5" in capsys.readouterr().err
+    assert main([*base, "--agents", f"heuristic,d2mav-a:{fast}", "--turns=-30,-5,0,5,30",
+                 "--out", str(tmp_path / "ok")]) == 0
+    import json
+
+    assert json.loads((tmp_path / "ok" / "results.json").read_text())["turn_deg"] == [-30, -5, 0, 5, 30]
+    assert main([*base, "--agents", "nominal", "--turns=1,2,3", "--out", str(tmp_path / "bad3")]) == 2
+    assert "turn_deg must be 5 finite heading changes" in capsys.readouterr().err
