@@ -192,6 +192,7 @@ def run_chunk(job: dict[str, Any], progress=None) -> dict[str, Any]:
                        zero_population=job.get("zero_population", False))
     sim = Simulation(cfg, scenario, [EpisodeSpec(job["seed"], d) for d in days])
     agent = make_agent(job["agent"], AgentContext(scenario, job["task"]))
+    check_turns(job["agent"], getattr(agent, "trained_turns", None), cfg.turn_deg)  # every caller, not only eval
     horizon = max(1, sim.horizon_k)
     report = progress or (lambda x: _QUEUE.put(x) if _QUEUE is not None else None)
     last = [0]

@@ -25,6 +25,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from protocol.vocabulary import TURN_DEG
 from sim_server.core.errors import ConfigError
 from sim_server.core.features import normalise
 
@@ -124,6 +125,9 @@ class PolicyAgent(Agent):
             self.info = {k: ckpt.get(k) for k in ("task", "iteration", "eval_score")}
             self.trained_on = checkpoint_days(ckpt)  # DayRanges; aamcm eval refuses overlapping days
             self.trained_turns = checkpoint_turns(ckpt)  # aamcm eval refuses another action set
+            if self.trained_turns != TURN_DEG:  # only aamcm eval --turns flies its actions as they were trained
+                log.warning("%s: %s was trained with the action-set ablation turns %s deg, not the paper's",
+                            self.kind, checkpoint, ",".join(f"{d:g}" for d in self.trained_turns))
             if ckpt.get("task") and ckpt["task"] != context.task:
                 log.info("%s: checkpoint trained on %s, flying %s", self.kind, ckpt["task"], context.task)
         self.policy = policy

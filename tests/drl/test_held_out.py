@@ -180,4 +180,13 @@ def test_action_set_ablation_is_recorded_and_flown_only_with_its_turns(run, tmp_
 
     assert json.loads((tmp_path / "ok" / "results.json").read_text())["turn_deg"] == [-30, -5, 0, 5, 30]
     assert main([*base, "--agents", "nominal", "--turns=1,2,3", "--out", str(tmp_path / "bad3")]) == 2
+    # the workers' own entry point (tools/select_policy.py, benchmarks/eval_cost.py use it) refuses too
+    from agent_client.cli.eval import run_chunk
+
+    job = {"index": 0, "agent": f"d2mav-a:{fast}", "days": [0], "task": "T1", "energy": None, "seed": 0,
+           "scenario": "nyc", "window_h": 0.05}
+    with pytest.raises(ValueError, match="trained with turns -30,-5,0,5,30"):
+        run_chunk(job, progress=lambda _x: None)
+    flown = run_chunk({**job, "turn_deg": (-30, -5, 0, 5, 30)}, progress=lambda _x: None)
+    assert flown["agent"] == job["agent"] and len(flown["terminal"]) == len(flown["day"])
     assert "turn_deg must be 5 finite heading changes" in capsys.readouterr().err
