@@ -1,7 +1,7 @@
 """Throughput of the two DRL learners: gradient updates, samples and collection per second of wall time.
 
     PYTHONPATH=. python benchmarks/learner_throughput.py [--task T5] [--episodes 4] [--seconds 4] [--repeat 3]
-                                                         [--baseline GIT_REF]
+                                                         [--baseline GIT_REF] [--compile [sacd|ppo|both]]
 
 Prints ONE JSON line. One torch thread, default networks and hyper-parameters (``sacd.Args``, ``ppo.Args``),
 the task's traffic on ``--episodes`` episodes stepped together (``FleetStepper``), timed after the first
@@ -21,6 +21,10 @@ subprocesses ``--repeat`` times, and reports the medians of both and their ratio
 it only the current code is measured. The load average before and after is part of the output.
 ``--cpu-time`` divides by the process's CPU seconds instead of wall seconds (one torch thread, so one core):
 the rate an idle core gives, much less sensitive to other jobs on the machine than the wall rate.
+``--compile [sacd|ppo|both]`` sets the learners' ``compile`` hyper-parameter (``torch.compile`` of the update
+step's networks) for the current code only (the baseline runs as it is); the compiling is done by untimed
+warm-up calls and reported as ``sacd_compile_s`` / ``ppo_compile_s`` (wall seconds: it runs in compiler
+subprocesses too, and a warm inductor cache from an earlier run shortens it).
 """
 
 from __future__ import annotations
@@ -52,7 +56,8 @@ def _timed(fn: Any, seconds: float, min_calls: int = 3) -> tuple[int, float]:
     return calls, CLOCK() - t0
 
 
-def measure(task: str, episodes: int, warmup: int, seconds: float, seed: int) -> dict[str, float]:
+def measure(task: str, episodes: int, warmup: int, seconds: float, seed: int,
+            compile_nets: str | None = None) -> dict[str, float]:
     """One measurement of the code that ``agent_client`` resolves to in this process."""
     import numpy as np
     import torch
@@ -76,7 +81,10 @@ def measure(task: str, episodes: int, warmup: int, seconds: float, seed: int) ->
 
     out: dict[str, float] = {}
     # ---- SACD-A: collection with the actor sampling (no learning), then updates on that buffer
-    sacd = SACD(SACDArgs(num_steps=8, learning_starts=10**12, buffer_size=200_000), seed=seed)
+    # older code has no such hyper-parameter: only passed when set
+    sacd_extra = {"compile": True} if compile_nets in ("sacd", "both") else {}
+    ppo_extra = {"compile": True} if compile_nets in ("ppo", "both") else {}
+    sacd = SACD(SACDArgs(num_steps=8, learning_starts=10**12, buffer_size=200_000, **sacd_extra), seed=seed)
     sacd.updates = 1  # as after learning_starts: actions come from the actor, not uniform
     st = fresh_stepper()
     out["airborne"] = float(len(st.slots))
@@ -84,12 +92,16 @@ def measure(task: str, episodes: int, warmup: int, seconds: float, seed: int) ->
     e0 = sacd.env_steps
     _, dt = _timed(lambda: sacd.iterate(st), seconds)
     out["sacd_collect_env_steps_per_s"] = (sacd.env_steps - e0) / dt
-    sacd.update()
+    t0 = time.perf_counter()
+    sacd.update()  # warm-up (with --compile: the compiling)
+    if sacd_extra:
+        sacd.update()
+        out["sacd_compile_s"] = time.perf_counter() - t0
     n, dt = _timed(sacd.update, seconds)
     out["sacd_updates_per_s"] = n / dt
 
     # ---- D2MAV-A: rollout without the update, then the update on one rollout
-    ppo = PPO(PPOArgs(), seed=seed)
+    ppo = PPO(PPOArgs(**ppo_extra), seed=seed)
     captured: dict[str, Any] = {}
     real_update = ppo.update
 
@@ -105,6 +117,10 @@ def measure(task: str, episodes: int, warmup: int, seconds: float, seed: int) ->
     out["ppo_collect_env_steps_per_s"] = (ppo.env_steps - e0) / dt
     batch = captured["batch"]
     n_rows = len(batch[0])
+    if ppo_extra:  # compile outside the timing: one update (every minibatch size of this rollout)
+        t0 = time.perf_counter()
+        real_update(*batch)
+        out["ppo_compile_s"] = time.perf_counter() - t0
     u0 = ppo.updates
     calls, dt = _timed(lambda: real_update(*batch), seconds, min_calls=1)
     out["ppo_samples_per_s"] = calls * ppo.args.update_epochs * n_rows / dt
@@ -125,12 +141,13 @@ def checkout_tree(ref: str, dest: Path) -> tuple[Path, str]:
     return dest, f"{ref} ({commit})"
 
 
-def _run_worker(pythonpath: Path, a: argparse.Namespace) -> dict[str, float]:
+def _run_worker(pythonpath: Path, a: argparse.Namespace, compile_nets: str | None = None) -> dict[str, float]:
     # imported here, in the parent only: a worker runs with a baseline tree first on its path, which may predate it
     from benchmarks.workers import run_json_worker
 
     argv = ["--worker", "--task", a.task, "--episodes", str(a.episodes), "--warmup", str(a.warmup),
-            "--seconds", str(a.seconds), "--seed", str(a.seed)] + ["--cpu-time"] * a.cpu_time
+            "--seconds", str(a.seconds), "--seed", str(a.seed)]
+    argv += ["--cpu-time"] * a.cpu_time + (["--compile", compile_nets] if compile_nets else [])
     return run_json_worker(__file__, argv, pythonpath, str(pythonpath))
 
 
@@ -146,17 +163,21 @@ def main() -> None:
     p.add_argument("--cpu-time", action="store_true",
                    help="rates per CPU second of the (one-threaded) process instead of per wall second: on a "
                         "machine shared with other jobs this is what an idle core would give")
+    p.add_argument("--compile", nargs="?", const="both", choices=("sacd", "ppo", "both"),
+                   help="torch.compile the update step's networks (hyper-parameter compile=true) of the current "
+                        "code, for SACD-A, D2MAV-A or both (default both)")
     p.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     a = p.parse_args()
     if a.worker:
         global CLOCK
         CLOCK = time.process_time if a.cpu_time else time.perf_counter
-        print(json.dumps(measure(a.task, a.episodes, a.warmup, a.seconds, a.seed)))
+        print(json.dumps(measure(a.task, a.episodes, a.warmup, a.seconds, a.seed, a.compile)))
         return
 
     load0 = os.getloadavg()
     result: dict[str, Any] = {"task": a.task, "episodes": a.episodes, "seconds": a.seconds, "repeat": a.repeat,
-                              "torch_threads": 1, "clock": "process_time" if a.cpu_time else "wall"}
+                              "torch_threads": 1, "clock": "process_time" if a.cpu_time else "wall",
+                              "compile": a.compile}
     with tempfile.TemporaryDirectory() as tmp:
         trees = {"current": ROOT}
         if a.baseline:
@@ -165,7 +186,7 @@ def main() -> None:
         runs: dict[str, list[dict[str, float]]] = {k: [] for k in trees}
         for _ in range(a.repeat):
             for name, tree in trees.items():
-                runs[name].append(_run_worker(tree, a))
+                runs[name].append(_run_worker(tree, a, compile_nets=a.compile if name == "current" else None))
     for name, rs in runs.items():
         med = {k: statistics.median(r[k] for r in rs) for k in rs[0]}
         target = result if name == "current" else result.setdefault("baseline", {})

@@ -71,6 +71,40 @@ def layer_init(layer: nn.Linear, std: float = 2**0.5, bias: float = 0.0) -> nn.L
     return layer
 
 
+def fold_attention(w_q: torch.Tensor, b_q: torch.Tensor, w_kv: torch.Tensor, b_kv: torch.Tensor, w_o: torch.Tensor,
+                   b_o: torch.Tensor, seconds: list[tuple[torch.Tensor, torch.Tensor]],
+                   num_heads: int) -> tuple[torch.Tensor, list[tuple[torch.Tensor, ...]]]:
+    """:meth:`TokenAttention._folded`'s products for K stacked networks in three batched products for all
+    groups together, instead of a dozen einsums and products per group (which, at these (d × d) sizes, cost their
+    per-call overhead several times over, forward and backward: ~7 ms of an SACD-A update). The same sums, so the
+    same values up to float rounding (tests/drl/test_update_paths.py); used where gradients are recorded, while
+    acting keeps the einsum path and its bits.
+
+    ``w_q``, ``w_o`` (K, d, d), ``w_kv`` (K, 2d, d), biases (K, ·) as in the modules; ``seconds`` per group
+    (w2 (K, d, d_h), c (K, d)): its tokens are w2 @ hidden + c. Returns (const (K, d), per group (query_map
+    (K, d, H·(d_h + 1)), query_bias (K, H·(d_h + 1)), to_out (K, H·d_h, d), mass_to_out (K, H, d)))."""
+    k, d = w_q.shape[0], w_q.shape[-1]
+    h = num_heads
+    dh = d // h
+    const = torch.baddbmm(b_o[:, :, None], w_o, b_kv[:, d:, None])[..., 0]  # the weights sum to 1: b_v passes once
+    w2c = torch.cat([torch.cat([w2, c[:, :, None]], dim=2) for w2, c in seconds], dim=2)  # (K, d, G·(d_h + 1))
+    cols = w2c.shape[2]
+    kv = torch.bmm(w_kv, w2c)  # keys and values of [w2 | c]: (K, 2d, G·(d_h + 1)), rows (key/value, H, dh)
+    # score of head h: q_h · (W_k,h token) / √dh = u_h · hidden + s_h with (u, s) = [W_q,h | b_q,h]ᵀ (W_k,h [w2 | c])
+    wqb = torch.cat([w_q.view(k, h, dh, d), b_q.view(k, h, dh, 1)], dim=3).view(k * h, dh, d + 1)
+    qres = torch.bmm(wqb.transpose(1, 2), kv[:, :d].reshape(k * h, dh, cols)).mul_(dh**-0.5)
+    qres = qres.view(k, h, d + 1, len(seconds), cols // len(seconds))
+    # output of head h's value of the weighted mean token: W_o,h W_v,h (w2 pooled_h + mass_h c)
+    wo = w_o.view(k, d, h, dh).permute(0, 2, 3, 1).reshape(k * h, dh, d)
+    ores = torch.bmm(kv[:, d:].reshape(k * h, dh, cols).transpose(1, 2), wo).view(k, h, len(seconds), -1, d)
+    maps = []
+    for g in range(len(seconds)):
+        d_h = qres.shape[-1] - 1
+        maps.append((qres[:, :, :d, g].permute(0, 2, 1, 3).reshape(k, d, -1), qres[:, :, d, g].reshape(k, -1),
+                     ores[:, :, g, :d_h].reshape(k, -1, d), ores[:, :, g, d_h]))
+    return const, maps
+
+
 class TokenAttention(nn.Module):
     """Multi-head attention of one query vector per row over that row's tokens, with a padding mask.
 
@@ -118,8 +152,8 @@ class TokenAttention(nn.Module):
         flat: list[torch.Tensor] = []
         for (feats, first, _, _), (query_map, query_bias, _, _) in zip(groups, maps, strict=True):
             u_s = torch.addmm(query_bias, query, query_map).view(n, self.num_heads, -1)
-            flat += [feats, first.weight, first.bias, u_s[..., :-1], u_s[..., -1]]
-        pooled_mass = ChunkedTokenPool.apply(pad_mask, len(groups), *flat)
+            flat += [feats, first.weight, first.bias, u_s]
+        pooled_mass = ChunkedTokenPool.run(pad_mask, len(groups), *flat)
         out = const
         for (_, _, to_out, mass_to_out), pooled, mass in zip(maps, pooled_mass[:len(groups)],
                                                              pooled_mass[len(groups):], strict=True):
@@ -131,7 +165,15 @@ class TokenAttention(nn.Module):
         map from the query embedding to (u, s) and the maps of the pooled hidden vectors and masses to the
         output. (d × d)-sized, so they cost the same for 1 row as for 2,048; in eval mode without gradients
         (a loaded agent acting) they are kept until a weight changes (its version counter moves: every
-        in-place update does, except torch's fused optimisers, which the learners do not use)."""
+        in-place update does, except torch's fused optimisers, whose steps :class:`Adam` follows by moving
+        the counters itself). Where gradients are recorded (training) they come from :func:`fold_attention`."""
+        if torch.is_grad_enabled():  # training: the batched products (acting keeps the einsums below, bit for bit)
+            const, maps = fold_attention(
+                self.q_proj.weight[None], self.q_proj.bias[None], self.kv_proj.weight[None], self.kv_proj.bias[None],
+                self.out_proj.weight[None], self.out_proj.bias[None],
+                [(second.weight[None], (second.bias + offset)[None]) for _, _, second, offset in groups],
+                self.num_heads)
+            return const[0], [tuple(m[0] for m in group) for group in maps]
         key = None
         if not self.training and not torch.is_grad_enabled():
             tensors = [*self.parameters(), *(t for _, _, second, offset in groups
@@ -162,6 +204,14 @@ class TokenAttention(nn.Module):
 
 
 CHUNK_FLOATS = 2**18  # hidden activations per row chunk of ChunkedTokenPool (1 MiB of float32: in L2)
+# Hidden activations (K·N·T·d_h floats) up to which a pool with gradients keeps them for the backward pass, in
+# one chunk, instead of recomputing them chunk by chunk: 8 MiB, so SACD-A's batch of 256 rows (4 MiB for the
+# twin critics) keeps them and D2MAV-A's 2,048-row minibatches (16 MiB) recompute (docs/training.md, Round 5).
+KEEP_FLOATS = 2**21
+# Row chunks of a pool with gradients that recomputes (D2MAV-A's minibatches): twice the inference chunk, measured
+# ~4 % faster per minibatch on this machine's 1 MiB L2 (fewer chunks: less per-kernel cost). Inference keeps
+# CHUNK_FLOATS, so acting runs exactly the kernels it did.
+TRAIN_CHUNK_FLOATS = 2**19
 
 
 class ChunkedTokenPool(torch.autograd.Function):
@@ -178,9 +228,13 @@ class ChunkedTokenPool(torch.autograd.Function):
     two critics cost one set of kernels, not two. Unstacked inputs run exactly the kernels they always did.
 
     The hidden activations (N × T × d_h: 30 KB a row) are the only big tensors of the encoder. Autograd would
-    keep them for the backward pass and sweep them a dozen times in memory; here they live one chunk at a
-    time (:data:`CHUNK_FLOATS`) and the backward recomputes them, so every sweep hits the cache. Only the
-    weights (N × H × T) are kept. The gradients are those of the plain expression (tests/drl/test_attention.py).
+    keep them for the backward pass and sweep them a dozen times in memory; here, for many rows (D2MAV-A's
+    2,048), they live one chunk at a time (:data:`TRAIN_CHUNK_FLOATS`; :data:`CHUNK_FLOATS` without gradients)
+    and the backward recomputes them, so every sweep hits the cache, and only the weights (N × H × T) are kept.
+    For few rows (up to :data:`KEEP_FLOATS` hidden activations: SACD-A's batch of 256) all rows are one chunk
+    and its hidden activations are kept for the backward pass instead: recomputing them, and a dozen small
+    kernels per chunk, cost more there than the memory saves. Either way the gradients are those of the plain
+    expression (tests/drl/test_attention.py, tests/drl/test_update_paths.py).
     """
 
     @staticmethod
@@ -215,20 +269,56 @@ class ChunkedTokenPool(torch.autograd.Function):
             dst[:, i:j] = value.view(k, j - i, *value.shape[1:])
 
     @staticmethod
-    def _chunk(n: int, tokens: int, width: int, k: int = 0) -> int:
-        return max(1, CHUNK_FLOATS // max(1, tokens * width * max(k, 1)))
+    def _chunk(n: int, tokens: int, width: int, k: int = 0, floats: int | None = None) -> int:
+        return max(1, (CHUNK_FLOATS if floats is None else floats) // max(1, tokens * width * max(k, 1)))
 
     @staticmethod
-    def forward(ctx: Any, pad_mask: torch.Tensor, n_groups: int, *args: torch.Tensor) -> tuple[torch.Tensor, ...]:
-        weights, outputs = ChunkedTokenPool.pool(pad_mask, n_groups, *args)
+    def keeps(n: int, tokens: int, width: int, k: int = 0) -> bool:
+        """Whether a pool with gradients keeps its hidden activations for the backward pass (see the class)."""
+        return n * tokens * width * max(k, 1) <= KEEP_FLOATS
+
+    @staticmethod
+    def run(pad_mask: torch.Tensor, n_groups: int, *args: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        """The pool with autograd. ``args`` per group: ``feats``, ``w1``, ``b1`` and ``u_s`` (..., H, d_h + 1), u and
+        s in one tensor (its gradient is then one tensor too, not two slices that autograd would zero-fill and
+        add). Where a graph is recorded it keeps the hidden activations if they fit in :data:`KEEP_FLOATS`, else
+        runs chunks of :data:`TRAIN_CHUNK_FLOATS`; without, the chunks of :data:`CHUNK_FLOATS`, exactly the
+        kernels acting always ran. (Decided here: inside ``forward`` grad mode is always off and
+        ``needs_input_grad`` ignores it.)"""
+        train = torch.is_grad_enabled() and any(t.requires_grad for t in args)
+        keep = train and ChunkedTokenPool.keeps(pad_mask.shape[0], pad_mask.shape[1], args[1].shape[-2],
+                                                args[1].shape[0] if args[1].dim() == 3 else 0)
+        return ChunkedTokenPool.apply(pad_mask, n_groups, keep, TRAIN_CHUNK_FLOATS if train else CHUNK_FLOATS, *args)
+
+    @staticmethod
+    def _split_us(args: tuple[torch.Tensor, ...], n_groups: int) -> tuple[torch.Tensor, ...]:
+        """Per group (feats, w1, b1, u_s) -> (feats, w1, b1, u, s), the layout of :meth:`pool`."""
+        out: list[torch.Tensor] = []
+        for g in range(n_groups):
+            f, w1, b1, u_s = args[4 * g:4 * g + 4]
+            out += [f, w1, b1, u_s[..., :-1], u_s[..., -1]]
+        return tuple(out)
+
+    @staticmethod
+    def forward(ctx: Any, pad_mask: torch.Tensor, n_groups: int, keep: bool, chunk_floats: int,
+                *args: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        kept: list[torch.Tensor] = []
+        weights, outputs = ChunkedTokenPool.pool(pad_mask, n_groups, *ChunkedTokenPool._split_us(args, n_groups),
+                                                 kept=kept if keep else None, chunk_floats=chunk_floats)
         ctx.n_groups = n_groups
-        ctx.save_for_backward(weights, *args)
+        ctx.chunk_floats = chunk_floats
+        ctx.n_kept = len(kept)
+        ctx.save_for_backward(weights, *args, *kept)
         return outputs
 
     @staticmethod
-    def pool(pad_mask: torch.Tensor, n_groups: int,
-             *args: torch.Tensor) -> tuple[torch.Tensor, tuple[torch.Tensor, ...]]:
-        """The forward computation without autograd: (attention weights (N, H, T), (*pooled, *masses))."""
+    def pool(pad_mask: torch.Tensor, n_groups: int, *args: torch.Tensor, kept: list[torch.Tensor] | None = None,
+             chunk_floats: int | None = None) -> tuple[torch.Tensor, tuple[torch.Tensor, ...]]:
+        """The forward computation without autograd: (attention weights (N, H, T), (*pooled, *masses)).
+
+        With ``kept`` (a list), all rows are one chunk and the groups' hidden activations are appended to it
+        (for the backward pass); without, chunks of ``chunk_floats`` hidden activations (default
+        :data:`CHUNK_FLOATS`, what inference runs)."""
         groups = ChunkedTokenPool._groups(args, n_groups)
         k = ChunkedTokenPool._stack(groups)
         rows, put = ChunkedTokenPool._rows, ChunkedTokenPool._put
@@ -236,10 +326,13 @@ class ChunkedTokenPool(torch.autograd.Function):
         n = pad_mask.shape[0]
         weights = groups[0][3].new_empty((*groups[0][4].shape, sum(sizes)))  # (N, H, T) or (K, N, H, T)
         pooled = [u.new_empty(u.shape) for _, _, _, u, _ in groups]
-        step = ChunkedTokenPool._chunk(n, sum(sizes), groups[0][1].shape[-2], k)
+        step = n if kept is not None else ChunkedTokenPool._chunk(n, sum(sizes), groups[0][1].shape[-2], k,
+                                                                  chunk_floats)
         for i in range(0, n, step):
             j = min(i + step, n)
             hs = [ChunkedTokenPool._hidden(f[i:j], w1, b1) for f, w1, b1, _, _ in groups]
+            if kept is not None:
+                kept += hs
             scores = torch.cat([torch.baddbmm(rows(s, i, j, k)[:, :, None], rows(u, i, j, k), hid.transpose(1, 2))
                                 for hid, (_, _, _, u, s) in zip(hs, groups, strict=True)], dim=2)
             mask = pad_mask[i:j, None, :] if not k else pad_mask[i:j, None, :].repeat(k, 1, 1)
@@ -254,7 +347,9 @@ class ChunkedTokenPool(torch.autograd.Function):
     def backward(ctx: Any, *grads: torch.Tensor) -> tuple[torch.Tensor | None, ...]:
         weights, *args = ctx.saved_tensors
         G = ctx.n_groups
-        groups = ChunkedTokenPool._groups(tuple(args), G)
+        kept = args[len(args) - ctx.n_kept:]  # the hidden activations of the forward pass, or none
+        us = args[3:4 * G:4]  # each group's u_s
+        groups = ChunkedTokenPool._groups(ChunkedTokenPool._split_us(tuple(args[:4 * G]), G), G)
         k = ChunkedTokenPool._stack(groups)
         rows, put = ChunkedTokenPool._rows, ChunkedTokenPool._put
         g_pooled, g_mass = grads[:G], grads[G:]
@@ -262,12 +357,13 @@ class ChunkedTokenPool(torch.autograd.Function):
         n = weights.shape[-3]
         g_w1 = [torch.zeros_like(w1) for _, w1, _, _, _ in groups]
         g_b1 = [torch.zeros_like(b1) for _, _, b1, _, _ in groups]
-        g_u = [torch.empty_like(u) for _, _, _, u, _ in groups]
-        g_s = [torch.empty_like(s) for _, _, _, _, s in groups]
-        step = ChunkedTokenPool._chunk(n, sum(sizes), groups[0][1].shape[-2], k)
+        g_us = [torch.empty_like(u_s) for u_s in us]  # written through the views g_u, g_s
+        g_u = [g[..., :-1] for g in g_us]
+        g_s = [g[..., -1] for g in g_us]
+        step = n if kept else ChunkedTokenPool._chunk(n, sum(sizes), groups[0][1].shape[-2], k, ctx.chunk_floats)
         for i in range(0, n, step):
             j = min(i + step, n)
-            hs = [ChunkedTokenPool._hidden(f[i:j], w1, b1) for f, w1, b1, _, _ in groups]
+            hs = list(kept) if kept else [ChunkedTokenPool._hidden(f[i:j], w1, b1) for f, w1, b1, _, _ in groups]
             w = rows(weights, i, j, k)
             # d/d weights of pooled = w @ hidden and of mass = Σ w; then through the softmax
             g_w = torch.cat([torch.baddbmm(rows(gm, i, j, k)[:, :, None], rows(gp, i, j, k), hid.transpose(1, 2))
@@ -281,18 +377,23 @@ class ChunkedTokenPool(torch.autograd.Function):
                 # hidden feeds the scores (through u) and the pooled mean (through w): one product for both
                 g_h = torch.bmm(torch.cat([gs_g, w_g], dim=1).transpose(1, 2),
                                 torch.cat([rows(u, i, j, k), rows(g_pooled[g], i, j, k)], 1))
-                g_h = torch.ops.aten.threshold_backward(g_h, hid, 0.0)  # relu: no gradient where it was cut
+                # relu: no gradient where it was cut (in place: g_h is this chunk's own)
+                torch.ops.aten.threshold_backward.grad_input(g_h, hid, 0.0, grad_input=g_h)
+                # w1 and b1 together: [feats, 1]ᵀ g_h over the chunk's c·T tokens, (F + 1) × d_h. (The same sums
+                # as g_hᵀ feats, but that orientation, (d_h × c·T)·(c·T × F), runs ~5x slower in MKL.)
+                f1 = torch.cat([f[i:j].reshape(-1, f.shape[2]), f.new_ones(((j - i) * f.shape[1], 1))], dim=1)
+                nf = f.shape[2]
                 if not k:
-                    g_w1[g].addmm_(g_h.reshape(-1, g_h.shape[2]).t(), f[i:j].reshape(-1, f.shape[2]))
-                    g_b1[g] += g_h.sum(dim=(0, 1))
+                    gwb = torch.mm(f1.t(), g_h.view(-1, g_h.shape[2]))  # (F + 1, d_h)
+                    g_w1[g] += gwb[:nf].t()
+                    g_b1[g] += gwb[nf]
                 else:
-                    g_hk = g_h.reshape(k, -1, g_h.shape[2])  # (K, c·T, d_h)
-                    fk = f[i:j].reshape(1, -1, f.shape[2]).expand(k, -1, -1)
-                    g_w1[g].baddbmm_(g_hk.transpose(1, 2), fk)
-                    g_b1[g] += g_hk.sum(dim=1)
-        out: list[torch.Tensor | None] = [None, None]
+                    gwb = torch.matmul(f1.t(), g_h.view(k, -1, g_h.shape[2]))  # (K, F + 1, d_h)
+                    g_w1[g] += gwb[:, :nf].transpose(1, 2)
+                    g_b1[g] += gwb[:, nf]
+        out: list[torch.Tensor | None] = [None, None, None, None]
         for g in range(G):
-            out += [None, g_w1[g], g_b1[g], g_u[g], g_s[g]]
+            out += [None, g_w1[g], g_b1[g], g_us[g]]
         return tuple(out)
 
 
@@ -407,9 +508,9 @@ class StackedAttentionEncoder(nn.Module):
         flat: list[torch.Tensor] = []
         for (net, x), (query_map, query_bias, _, _) in zip((("wpt_net", wpt), ("vp_net", vp)), maps, strict=True):
             u_s = torch.baddbmm(query_bias[:, None, :], q, query_map).view(k, n, h, -1)
-            flat += [x, p(f"{net}.0.weight"), p(f"{net}.0.bias"), u_s[..., :-1], u_s[..., -1]]
+            flat += [x, p(f"{net}.0.weight"), p(f"{net}.0.bias"), u_s]
         empty = pad_mask.all(dim=1)
-        pooled_mass = ChunkedTokenPool.apply(pad_mask & ~empty[:, None], 2, *flat)
+        pooled_mass = ChunkedTokenPool.run(pad_mask & ~empty[:, None], 2, *flat)
         out = const[:, None, :]
         for (_, _, to_out, mass_to_out), pooled, mass in zip(maps, pooled_mass[:2], pooled_mass[2:], strict=True):
             out = out + torch.bmm(pooled.reshape(k, n, -1), to_out) + torch.bmm(mass, mass_to_out)
@@ -418,25 +519,13 @@ class StackedAttentionEncoder(nn.Module):
         return stacked_linear(hid, p("out.2.weight"), p("out.2.bias")).relu_()
 
     def _folded(self) -> tuple[torch.Tensor, list[tuple[torch.Tensor, ...]]]:
-        """:meth:`TokenAttention._folded` for K networks at once (every product with a leading K)."""
-        p, k = self.p, self.k
-        d, h = self.embed_dim, self.num_heads
-        dh = d // h
-        w_q, b_q = p("attn.q_proj.weight").view(k, h, dh, d), p("attn.q_proj.bias").view(k, h, dh)
-        w_k, w_v = p("attn.kv_proj.weight").view(k, 2, h, dh, d).unbind(1)  # (K, H, dh, d) each
-        b_v = p("attn.kv_proj.bias")[:, d:].view(k, h, dh)
-        w_o = p("attn.out_proj.weight").view(k, d, h, dh)
-        const = p("attn.out_proj.bias") + torch.einsum("bohe,bhe->bo", w_o, b_v)
-        maps = []
-        for i, net in enumerate(("wpt_net", "vp_net")):
-            w2 = p(f"{net}.2.weight")[:, None]  # (K, 1, d, d_h): token = w2 @ hidden + c
-            c = (p(f"{net}.2.bias") + p("type_embed.weight")[:, i])[:, None, :, None]  # (K, 1, d, 1)
-            key_map = torch.cat([w_k @ w2, w_k @ c], dim=3) * dh**-0.5  # (K, H, dh, d_h + 1)
-            maps.append((torch.einsum("bhed,bhek->bdhk", w_q, key_map).reshape(k, d, -1),
-                         torch.einsum("bhe,bhek->bhk", b_q, key_map).reshape(k, -1),
-                         torch.einsum("bohe,bhek->bhko", w_o, w_v @ w2).reshape(k, -1, d),
-                         torch.einsum("bohe,bhe->bho", w_o, (w_v @ c)[..., 0])))
-        return const, maps
+        """:meth:`TokenAttention._folded` for K networks at once (:func:`fold_attention`; the critics never act,
+        so there is no einsum path to keep bit for bit here)."""
+        p = self.p
+        return fold_attention(p("attn.q_proj.weight"), p("attn.q_proj.bias"), p("attn.kv_proj.weight"),
+                              p("attn.kv_proj.bias"), p("attn.out_proj.weight"), p("attn.out_proj.bias"),
+                              [(p(f"{net}.2.weight"), p(f"{net}.2.bias") + p("type_embed.weight")[:, i])
+                               for i, net in enumerate(("wpt_net", "vp_net"))], self.num_heads)
 
 
 class StackedLinear(nn.Module):
@@ -449,3 +538,35 @@ class StackedLinear(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return stacked_linear(x, self.weight, self.bias)
+
+
+# ---------------------------------------------------------------------------------------------- compile, optimiser
+COMPILE_BACKEND = "inductor"  # the tests use "aot_eager": the same captured graphs, forward and backward, no codegen
+
+
+def compiled(module: nn.Module, dynamic: bool | None = False) -> Any:
+    """``torch.compile(module)`` for a learner's update step (its ``compile`` hyper-parameter): a wrapper that
+    shares the module's parameters. ``dynamic=False`` specialises on the batch shape (one compile per shape)."""
+    return torch.compile(module, backend=COMPILE_BACKEND, dynamic=dynamic)
+
+
+class Adam(torch.optim.Adam):
+    """``torch.optim.Adam`` with ``fused=True``: the same Adam (same state, same hyper-parameters), one kernel
+    per step instead of foreach's few per parameter list, ~3x faster on CPU (docs/training.md, Round 5).
+
+    The fused kernel writes the parameters without moving their version counters; :meth:`step` moves them
+    itself, because :meth:`TokenAttention._folded`'s cache (and autograd's checks) rely on them. A saved
+    state of the unfused Adam (an older ``last.pt``) loads as it is, and stays fused."""
+
+    def __init__(self, params: Any, **kwargs: Any) -> None:
+        super().__init__(params, **{**kwargs, "fused": True, "foreach": None})
+
+    def step(self, closure: Any = None) -> Any:
+        loss = super().step(closure)
+        torch.autograd.graph.increment_version([p for g in self.param_groups for p in g["params"]])
+        return loss
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        # the saved groups carry their fused/foreach flags, which load_state_dict would restore
+        groups = [{**g, "fused": True, "foreach": None} for g in state_dict["param_groups"]]
+        super().load_state_dict({**state_dict, "param_groups": groups})

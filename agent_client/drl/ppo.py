@@ -30,7 +30,7 @@ from torch import nn
 from sim_server.core.actions import N_ACTIONS, NO_ACTION
 from sim_server.core.features import OBS_DIM
 
-from .attention import AttentionEncoder, layer_init
+from .attention import Adam, AttentionEncoder, compiled, layer_init
 from .experience import FleetStepper
 
 ALGO = "d2mav-a"
@@ -76,6 +76,10 @@ class Args:
     """attention heads"""
     hidden_dim: int = 256
     """width of the MLP after the attention"""
+    compile: bool = False
+    """``torch.compile`` the network for the minibatch updates (acting stays eager). Each new minibatch size
+    compiles anew (minutes; a rollout's row count, and so its minibatch sizes, change with every rollout) and on
+    one CPU core it was not faster at 2,048 rows (docs/training.md, Speed, Round 5): off, and best left off"""
 
 
 # ---------------------------------------------------------------------------------------------- network
@@ -142,15 +146,16 @@ class PPO:
         self.rng = np.random.default_rng(np.random.SeedSequence([seed, 2]))
         torch.manual_seed(seed)
         self.net = ActorCritic(**model_kwargs(args)).to(self.device)
+        # what the minibatch updates call: the network, or (compile) a compiled wrapper sharing its parameters
+        self._net = compiled(self.net) if args.compile else self.net
         self.env_steps = 0
         self.updates = 0
         self.reset_optimizers()
 
     def reset_optimizers(self) -> None:
-        # foreach: a few kernels per optimiser step instead of a dozen per parameter (the same Adam; not
-        # fused=True: that does not move the weights' version counters, which attention._folded relies on)
-        self.optimizer = torch.optim.Adam(self.net.parameters(), lr=self.args.learning_rate, eps=self.args.adam_eps,
-                                          foreach=True)
+        # fused Adam (attention.Adam: one kernel per step; it moves the weights' version counters, which
+        # attention._folded relies on)
+        self.optimizer = Adam(self.net.parameters(), lr=self.args.learning_rate, eps=self.args.adam_eps)
 
     @property
     def policy(self) -> ActorCritic:
@@ -226,7 +231,7 @@ class PPO:
         for _epoch in range(a.update_epochs):
             for mb in np.array_split(self.rng.permutation(n), k):
                 i = self._t(mb)
-                logits, newv = self.net(b_obs[i])
+                logits, newv = self._net(b_obs[i])
                 dist = torch.distributions.Categorical(logits=logits)
                 newlogp = dist.log_prob(b_act[i])
                 entropy = dist.entropy().mean()

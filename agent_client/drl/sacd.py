@@ -33,7 +33,7 @@ from torch import nn
 from sim_server.core.actions import N_ACTIONS
 from sim_server.core.features import OBS_DIM
 
-from .attention import AttentionEncoder, StackedAttentionEncoder, StackedLinear, layer_init
+from .attention import Adam, AttentionEncoder, StackedAttentionEncoder, StackedLinear, compiled, layer_init
 from .experience import FleetStepper
 
 ALGO = "sacd-a"
@@ -82,6 +82,11 @@ class Args:
     """attention heads"""
     hidden_dim: int = 256
     """width of the MLP after the attention"""
+    compile: bool = False
+    """``torch.compile`` the networks of the update step (the batch of ``batch_size`` rows, forward and backward;
+    acting stays eager). The same algorithm and weights, to float rounding; one to two minutes of compiling at
+    the start of a run (seconds with inductor's cache warm), for ~1.2x updates per second on one CPU core
+    (docs/training.md, Speed, Round 5)"""
 
 
 # ---------------------------------------------------------------------------------------------- networks
@@ -233,6 +238,11 @@ class SACD:
         self.log_alpha = torch.tensor(float(np.log(args.alpha_init)), device=self.device, requires_grad=True)
         self.target_entropy = args.target_entropy_scale * float(np.log(N_ACTIONS))
         self.buffer = ReplayBuffer(args.buffer_size)
+        # what update() calls: the modules themselves, or (compile) compiled wrappers sharing their parameters,
+        # one fixed batch shape (batch_size), so no recompiles; sample_actions always calls the eager actor
+        self._actor, self._qf, self._qf_target = self.actor, self.qf, self.qf_target
+        if args.compile:
+            self._actor, self._qf, self._qf_target = (compiled(m) for m in (self.actor, self.qf, self.qf_target))
         self.env_steps = 0  # aircraft transitions collected
         self.updates = 0
         self.reset_optimizers()
@@ -240,13 +250,13 @@ class SACD:
 
     def reset_optimizers(self) -> None:
         a = self.args
-        # foreach: a few kernels per optimiser step instead of a dozen per parameter (the same Adam; not
-        # fused=True: that does not move the weights' version counters, which attention._folded relies on)
-        # Adam is elementwise: one optimiser over the stacked critics is the old one over qf1's and qf2's
-        # parameters (same order: every parameter of Q1 and Q2 stacked, see load_state_dict)
-        self.q_optimizer = torch.optim.Adam(self.qf.parameters(), lr=a.q_lr, eps=a.adam_eps, foreach=True)
-        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=a.policy_lr, eps=a.adam_eps, foreach=True)
-        self.alpha_optimizer = torch.optim.Adam([self.log_alpha], lr=a.alpha_lr, eps=a.adam_eps, foreach=True)
+        # fused Adam (attention.Adam: one kernel per step; it moves the weights' version counters, which
+        # attention._folded relies on). Adam is elementwise: one optimiser over the stacked critics is the old
+        # one over qf1's and qf2's parameters (same order: every parameter of Q1 and Q2 stacked, see
+        # load_state_dict)
+        self.q_optimizer = Adam(self.qf.parameters(), lr=a.q_lr, eps=a.adam_eps)
+        self.actor_optimizer = Adam(self.actor.parameters(), lr=a.policy_lr, eps=a.adam_eps)
+        self.alpha_optimizer = Adam([self.log_alpha], lr=a.alpha_lr, eps=a.adam_eps)
 
     def _sync_targets(self) -> None:
         self.qf_target.load_state_dict(self.qf.state_dict())
@@ -296,12 +306,12 @@ class SACD:
                                     for x in self.buffer.sample(a.batch_size, self.rng))
         alpha = self.log_alpha.exp().detach()
         with torch.no_grad():
-            p_next, logp_next = self.actor(nxt)
-            q_next_both = self.qf_target(nxt)
+            p_next, logp_next = self._actor(nxt)
+            q_next_both = self._qf_target(nxt)
             q_next = torch.min(q_next_both[0], q_next_both[1])
             v_next = (p_next * (q_next - alpha * logp_next)).sum(dim=1)
             target = rew + a.gamma * (1.0 - done) * v_next
-        q1_all, q2_all = self.qf(obs).unbind(0)
+        q1_all, q2_all = self._qf(obs).unbind(0)
         q1 = q1_all.gather(1, act[:, None]).squeeze(1)
         q2 = q2_all.gather(1, act[:, None]).squeeze(1)
         qf1_loss = F.mse_loss(q1, target)
@@ -311,7 +321,7 @@ class SACD:
         self.q_optimizer.step()
 
         # The actor is scored by the critics of this batch (taken before their step, detached).
-        p, logp = self.actor(obs)
+        p, logp = self._actor(obs)
         q_min = torch.min(q1_all, q2_all).detach()
         actor_loss = (p * (alpha * logp - q_min)).sum(dim=1).mean()
         self.actor_optimizer.zero_grad(set_to_none=True)

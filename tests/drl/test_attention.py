@@ -114,8 +114,10 @@ def test_factored_attention_is_the_plain_attention(chunk_floats, monkeypatch) ->
     plain computation that builds every token, masked tokens and idle rows included."""
     import agent_client.drl.attention as attention
 
-    if chunk_floats is not None:
-        monkeypatch.setattr(attention, "CHUNK_FLOATS", chunk_floats)  # 7 rows: 4 chunks, the last one short
+    if chunk_floats is not None:  # 7 rows: 4 chunks, the last one short, recomputed in the backward pass
+        monkeypatch.setattr(attention, "CHUNK_FLOATS", chunk_floats)
+        monkeypatch.setattr(attention, "TRAIN_CHUNK_FLOATS", chunk_floats)
+        monkeypatch.setattr(attention, "KEEP_FLOATS", 0)
     torch.manual_seed(0)
     enc = AttentionEncoder(embed_dim=32, num_heads=4, hidden_dim=32)
     x = torch.cat([_obs(6), torch.zeros(1, OBS_DIM)])
