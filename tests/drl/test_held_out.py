@@ -117,6 +117,22 @@ def test_shipped_policies_load_and_were_trained_on_held_out_days(kind) -> None:
     assert prov["command"].startswith(f"aamcm train --algo {kind}") and prov["commit"] and prov["wall_s"] > 0
 
 
+def test_shipped_ablation_policy_records_its_turns_and_flies_only_with_them(tmp_path, capsys) -> None:
+    from agent_client.drl.agents import SHIPPED_DIR
+
+    path = SHIPPED_DIR / "ablation" / "d2mav-a-turns30.pt"
+    ck = load_checkpoint_file(path)
+    assert path.stat().st_size < 5 * 2**20 and ck["algo"] == "d2mav-a" and ck["task"] == "T5"
+    assert checkpoint_turns(ck) == (-30.0, -5.0, 0.0, 5.0, 30.0)
+    assert ck["provenance"]["command"].endswith("--turns=-30,-5,0,5,30")
+    assert not any(r.overlaps(evaluation_days(100, 0)) for r in checkpoint_days(ck))
+    base = ["eval", "--task", "T5", "--days", "1", "--workers", "1", "--window-h", "0.1", "--no-progress",
+            "--no-figures", "--agents", f"d2mav-a:{path}"]
+    capsys.readouterr()
+    assert main([*base, "--out", str(tmp_path / "paper")]) == 2
+    assert main([*base, "--turns=-30,-5,0,5,30", "--out", str(tmp_path / "ablation")]) == 0
+
+
 def test_init_fine_tunes_a_checkpoint_and_inherits_its_days(run, tmp_path, capsys) -> None:
     """--init CKPT: the first task starts from CKPT's weights (the transfer is recorded with their digest), the
     days CKPT saw stay the new policy's, and a checkpoint of another algorithm or network is refused at once."""
