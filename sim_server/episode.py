@@ -48,6 +48,32 @@ def parse_turns(text: str) -> tuple[float, ...]:
     return SimConfig(turn_deg=turns).turn_deg  # the config's own check: five finite values in [-180, 180]
 
 
+def parse_setting(text: str) -> tuple[str, Any]:
+    """``"reward.vertiport_alternate=1.0"`` -> ("reward.vertiport_alternate", 1.0): one dotted override of a
+    number or switch of the config, cast to its field's type; ConfigError naming an unknown key or a bad value.
+    For ablations of the reward and the world (``aamcm train --set``); the benchmark is the defaults."""
+    key, eq, value = str(text).partition("=")
+    key, value = key.strip(), value.strip()
+    sect, dot, name = key.partition(".")
+    base = SimConfig()
+    holder = getattr(base, sect, None) if dot else base
+    field_name = name if dot else sect
+    if not eq or holder is None or not hasattr(holder, field_name) or isinstance(getattr(holder, field_name), tuple):
+        raise ConfigError(f"--set expects SECTION.NAME=VALUE of a number or switch of the config (e.g. "
+                          f"reward.vertiport_alternate=1.0), not {text!r}")
+    current = getattr(holder, field_name)
+    try:
+        if isinstance(current, bool):
+            if value.lower() not in ("true", "false", "1", "0"):
+                raise ValueError
+            cast: Any = value.lower() in ("true", "1")
+        else:
+            cast = type(current)(value)
+    except ValueError:
+        raise ConfigError(f"--set {key}: {value!r} is not a {type(current).__name__}") from None
+    return key, cast
+
+
 def build_config(
     task: str = "T3",
     *,

@@ -9,7 +9,7 @@ import argparse
 import math
 
 from sim_server.core.tasks import TASKS
-from sim_server.episode import parse_turns
+from sim_server.episode import parse_setting, parse_turns
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -49,6 +49,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="ablation of the MDP: heading change [deg per decision step] of the five turning actions "
                         "instead of the paper's -5,-1,0,1,5 (write --turns=-30,-5,0,5,30). Recorded in every "
                         "checkpoint; aamcm eval flies the policy only with the same --turns")
+    p.add_argument("--set", action="append", default=[], metavar="SECTION.NAME=VALUE",
+                   help="ablation of the world or the reward: a dotted config override for every task, repeatable "
+                        "(e.g. --set reward.vertiport_alternate=1.0); recorded in every checkpoint")
     p.add_argument("--seed", type=int, default=0, metavar="S")
     p.add_argument("--device", default=None, metavar="cpu|cuda", help="torch device (default: cpu)")
     p.add_argument("--threads", type=int, default=None, metavar="N",
@@ -123,7 +126,9 @@ def run(args: argparse.Namespace) -> int:
         minutes, task_minutes = parse_per_task(args.minutes, "--minutes", float, tasks)
         if minutes is not None:
             task_minutes = {t: task_minutes.get(t, minutes) for t in tasks}
-        overrides = {} if args.turns is None else {"turn_deg": parse_turns(args.turns)}
+        overrides = dict(parse_setting(item) for item in args.set)
+        if args.turns is not None:
+            overrides["turn_deg"] = parse_turns(args.turns)
         targs = T.TrainArgs(algo=args.algo, tasks=tasks, out=out, iterations=20_000 if iters is None else iters,
                             task_iterations=task_iters, task_minutes=task_minutes, episodes=args.episodes,
                             eval_every=args.eval_every, eval_days=args.eval_days, train_days=args.train_days,

@@ -206,3 +206,24 @@ def test_action_set_ablation_is_recorded_and_flown_only_with_its_turns(run, tmp_
     flown = run_chunk({**job, "turn_deg": (-30, -5, 0, 5, 30)}, progress=lambda _x: None)
     assert flown["agent"] == job["agent"] and len(flown["terminal"]) == len(flown["day"])
     assert "turn_deg must be 5 finite heading changes" in capsys.readouterr().err
+
+
+def test_set_overrides_the_config_of_every_task_and_is_recorded(tmp_path, capsys) -> None:
+    out = tmp_path / "set"
+    assert main(["train", "--algo", "d2mav-a", "--tasks", "T1", "--iterations", "1", "--eval-every", "1",
+                 "--train-days", "2", "--set", "reward.vertiport_alternate=1.0", "--set", "reward.use_step=false",
+                 "--out", str(out), *QUICK, *HP]) == 0
+    ta = load_checkpoint_file(out / "T1" / "best.pt")["train_args"]
+    assert ta["overrides"] == {"reward.vertiport_alternate": 1.0, "reward.use_step": False}
+    from agent_client.drl.train import TrainArgs
+
+    targs = TrainArgs(**{k: v for k, v in ta.items() if k in TrainArgs.__dataclass_fields__})
+    cfg = targs.training_config("T1")
+    assert cfg.reward.vertiport_alternate == 1.0 and cfg.reward.use_step is False
+    capsys.readouterr()
+    for bad, says in (("reward.nope=1", "--set expects SECTION.NAME=VALUE"),
+                      ("reward.vertiport_alternate=high", "is not a float")):
+        assert main(["train", "--algo", "d2mav-a", "--tasks", "T1", "--set", bad, "--out", str(tmp_path / "b"),
+                     *QUICK]) == 2
+        err = capsys.readouterr().err
+        assert says in err and len(err.strip().splitlines()) == 1
