@@ -121,11 +121,13 @@ def test_shipped_ablation_policy_records_its_turns_and_flies_only_with_them(tmp_
     from agent_client.drl.agents import SHIPPED_DIR
 
     path = SHIPPED_DIR / "ablation" / "d2mav-a-turns30.pt"
-    ck = load_checkpoint_file(path)
-    assert path.stat().st_size < 5 * 2**20 and ck["algo"] == "d2mav-a" and ck["task"] == "T5"
-    assert checkpoint_turns(ck) == (-30.0, -5.0, 0.0, 5.0, 30.0)
-    assert ck["provenance"]["command"].endswith("--turns=-30,-5,0,5,30")
-    assert not any(r.overlaps(evaluation_days(100, 0)) for r in checkpoint_days(ck))
+    for f in (path, SHIPPED_DIR / "ablation" / "d2mav-a-turns30-alt1.pt"):
+        ck = load_checkpoint_file(f)
+        assert f.stat().st_size < 5 * 2**20 and ck["algo"] == "d2mav-a" and ck["task"] == "T5"
+        assert checkpoint_turns(ck) == (-30.0, -5.0, 0.0, 5.0, 30.0)
+        assert "--turns=-30,-5,0,5,30" in ck["provenance"]["command"]
+        assert not any(r.overlaps(evaluation_days(100, 0)) for r in checkpoint_days(ck))
+    assert ck["train_args"]["overrides"]["reward.vertiport_alternate"] == 1.0  # the reward ablation
     base = ["eval", "--task", "T5", "--days", "1", "--workers", "1", "--window-h", "0.1", "--no-progress",
             "--no-figures", "--agents", f"d2mav-a:{path}"]
     capsys.readouterr()
