@@ -58,7 +58,8 @@ def parse_setting(text: str) -> tuple[str, Any]:
     base = SimConfig()
     holder = getattr(base, sect, None) if dot else base
     field_name = name if dot else sect
-    if not eq or holder is None or not hasattr(holder, field_name) or isinstance(getattr(holder, field_name), tuple):
+    # only a leaf number or switch: a whole section (``reward=1``) or a tuple would build a config of garbage
+    if not eq or holder is None or not isinstance(getattr(holder, field_name, None), (bool, int, float)):
         raise ConfigError(f"--set expects SECTION.NAME=VALUE of a number or switch of the config (e.g. "
                           f"reward.vertiport_alternate=1.0), not {text!r}")
     current = getattr(holder, field_name)

@@ -23,7 +23,7 @@ counted (zones never sit on vertiports).
 **Per flight that saw the zone** (from first sight to the flight's end): the terminal state; the decision steps
 from first sight to the end (``k_end - k_first``: the number of decisions taken with the zone known, the first
 one included; seconds = steps × ``decision_dt_s``); whether any *heading change* was issued, i.e. a turning
-action 0, 1, 3 or 4 (±5°, ±1°; ``sim_server.core.actions.TURN_DEG`` ≠ 0; ``hold_heading``, ``no_action`` and
+action 0, 1, 3 or 4 (±5°, ±1°; those whose ``SimConfig.turn_deg`` ≠ 0; ``hold_heading``, ``no_action`` and
 ``use_route`` are not counted), how many decision steps after first sight the first one came, the share of the
 decision steps from first sight on spent at the fastest turn (±5° per step, 1°/s), and whether any reroute
 was issued (the heuristic's way of turning); the
@@ -118,7 +118,7 @@ class SightRecorder(Agent):
         turn = np.asarray(sim.config.turn_deg)  # the paper's -5, -1, 0, +1, +5 unless --turns (an ablation)
         self.turn_deg = turn
         self.turn_actions = frozenset(np.flatnonzero(turn != 0.0).tolist())  # 0, 1, 3, 4: they change the heading
-        self.max_turn = float(np.abs(turn).max())  # 5° per decision step: the fastest turn the actions allow
+        self.max_turn = float(np.abs(turn).max())  # the fastest turn the actions allow (5° per decision step)
         self.c_heading = lay.index["heading"]
         self.c_tas = lay.index["tas_h"]
         ang = np.radians(np.arange(N_THETA) * (360.0 / N_THETA))  # absolute bearings, as the kernel's ring
@@ -163,7 +163,7 @@ class SightRecorder(Agent):
         if new.any():  # the kinematic test, once per flight, at its first sight
             sl, hd = slots[track[new]], obs[track[new], self.c_heading]
             v = np.maximum(obs[track[new], self.c_tas], 1.0)
-            action_rate = np.full(len(sl), self.max_turn / self.sim.config.decision_dt_s)  # 5° per step [deg/s]
+            action_rate = np.full(len(sl), self.max_turn / self.sim.config.decision_dt_s)  # [deg/s]: 1 for the paper's
             esc_action[new] = self._escapable(st.ep[sl], st.x[sl], st.y[sl], hd, v, action_rate)
             esc_vehicle[new] = self._escapable(st.ep[sl], st.x[sl], st.y[sl], hd, v, st.turn_rate[sl])
         for n, i in enumerate(track.tolist()):

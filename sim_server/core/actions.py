@@ -6,11 +6,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from protocol import vocabulary  # the action names and turns are wire vocabulary, declared there
+from protocol import vocabulary  # the action names are wire vocabulary, declared there
 
 ACTION_NAMES = vocabulary.ACTION_NAMES
 N_ACTIONS = len(ACTION_NAMES)
-TURN_DEG = np.array(vocabulary.TURN_DEG)  # heading change per decision step of actions 0..4 [deg]
 NO_ACTION = ACTION_NAMES.index("no_action")
 USE_ROUTE = ACTION_NAMES.index("use_route")
 UNSET = -1  # no action received: treated as no_action

@@ -223,7 +223,8 @@ def test_set_overrides_the_config_of_every_task_and_is_recorded(tmp_path, capsys
     cfg = targs.training_config("T1")
     assert cfg.reward.vertiport_alternate == 1.0 and cfg.reward.use_step is False
     capsys.readouterr()
-    for bad, says in (("reward.nope=1", "--set expects SECTION.NAME=VALUE"),
+    for bad, says in (("reward.nope=1", "--set expects SECTION.NAME=VALUE"), ("reward=1", "--set expects SECTION.NAME"),
+                      ("turn_deg=1", "--set expects SECTION.NAME"),
                       ("reward.vertiport_alternate=high", "is not a float")):
         assert main(["train", "--algo", "d2mav-a", "--tasks", "T1", "--set", bad, "--out", str(tmp_path / "b"),
                      *QUICK]) == 2
