@@ -35,6 +35,10 @@ from sim_server.episode import build_config, check_seed_day, scenario_ref
 
 log = logging.getLogger("sim_server.server")
 
+STACK_KEPT = 1000
+"""Successful stack commands of an episode kept for ``info`` (``stack_applied``); later ones are counted in
+``counters["stack_not_kept"]`` and a viewer joining after them may draw an older scene."""
+
 
 class ControlVerbs:
     """Handlers of the control verbs; see docs/protocol.md, "Control"."""
@@ -129,6 +133,7 @@ class ControlVerbs:
             "counters": dict(self.counters),
             "errors": self.errors.snapshot(),
             "flights_done": len(sim.log),
+            "stack_applied": list(self.stack_applied),  # this episode's, in order (step, t, command)
             "timing": self.timing(),
             "config": sim.config.to_dict(),
         }
@@ -208,6 +213,10 @@ class ControlVerbs:
                 self._abort_step_requests("interrupted by RESET")
                 ep = sim.episodes[0]
                 self._new_episode(sim.config, self.scenario, ep.seed, ep.day)
+            elif len(self.stack_applied) < STACK_KEPT:
+                self.stack_applied.append({"step": int(sim.k), "t": float(sim.t), "command": line})
+            else:
+                self.counters["stack_not_kept"] += 1
             ctl = self.sim.control
             ic = ctl.pop("ic", None)
             if "ff" in ctl:

@@ -250,6 +250,8 @@ class SimServer(InboundMessages, ControlVerbs):
         self.sim.control["hold"] = self.paused  # a reset keeps the server held (or running)
         self.frames = FrameBuilder(self.sim, routes=self.opts.routes)
         self.episode += 1
+        # the episode's successful stack commands, for ``info`` (a viewer that joins later replays them)
+        self.stack_applied: list[dict[str, Any]] = []
         self._open = None
         self._n_logged = 0
         self._ended = False

@@ -23,7 +23,7 @@ from __future__ import annotations
 import logging
 import math
 import time
-from collections import deque
+from collections import Counter, deque
 from collections.abc import Iterable
 from typing import Any
 
@@ -128,6 +128,10 @@ class Feed:
         self.sim = sim
         self.scenarios: dict = {}
         self.builder: SceneBuilder | None = None
+        # A late joiner's scene replays the ``info`` reply's stack commands; the events of those commands that
+        # arrive after the reply are then skipped (absorbed), those that came before it are not waited for.
+        self._stack_absorb: Counter[tuple[int, str]] = Counter()
+        self._stack_early: Counter[tuple[int, str]] = Counter()  # stack events seen before any scene
         self.scene: dict[str, Any] | None = None
         self._scene_dirty = False
         self._pop_key: float | None = None
@@ -153,6 +157,7 @@ class Feed:
     # ---------------------------------------------------------------------------------------- inputs
     def set_scene_from(self, data: dict[str, Any], why: str) -> None:
         """A new episode: the scene from reset data (config, seed, day)."""
+        self._stack_absorb.clear()
         try:
             self.builder = SceneBuilder.from_reset(data, self.scenarios)
         except Exception as e:  # a config this build cannot load: show the traffic anyway
@@ -162,6 +167,16 @@ class Feed:
             self._scene_dirty = True
             return
         self._rebuild_scene(0.0)
+
+    def _apply_stack(self, t: float, cmd: str) -> bool:
+        """Run a successful stack command on the scene; True when the scene changed."""
+        if self.builder is None:
+            return False
+        try:
+            return self.builder.apply_stack(cmd, t)
+        except Exception as ex:  # the scene only: the sim already ran it
+            log.debug("stack %r not applied to the scene: %s", cmd, ex)
+            return False
 
     def _rebuild_scene(self, t: float) -> None:
         b = self.builder
@@ -189,6 +204,23 @@ class Feed:
             self.speed = float(info["speed"])
         if self.builder is None and isinstance(info.get("config"), dict):
             self.set_scene_from(info, "info")
+            # the stack commands run before this viewer joined (a live sim's hazards as they are now)
+            applied = info.get("stack_applied")
+            changed, t_last = False, 0.0
+            for item in applied if isinstance(applied, list) else []:
+                try:
+                    key, t = (int(item["step"]), str(item["command"])), float(item["t"])
+                except (TypeError, KeyError, ValueError):
+                    continue
+                changed |= self._apply_stack(t, key[1])
+                t_last = t
+                if self._stack_early[key] > 0:  # its event came before the reply: no later one to skip
+                    self._stack_early[key] -= 1
+                else:
+                    self._stack_absorb[key] += 1
+            self._stack_early.clear()
+            if changed:
+                self._rebuild_scene(t_last)
         alive = info.get("hosts_alive")
         if isinstance(alive, list):
             self.alive = {str(h) for h in alive}
@@ -204,17 +236,21 @@ class Feed:
             self._ended.append(item)
         elif e.kind == "reset":
             self.reset_episode()
+            self._stack_early.clear()
             self.set_scene_from(d, "reset event")
             self._say(e, f"reset: task {d.get('task')}, seed {d.get('seed')}, day {d.get('day')}")
         elif e.kind == "stack":
             cmd = str(d.get("command", ""))
             self._say(e, f"stack {cmd!r}: {'ok' if d.get('ok') else 'failed'}")
-            if d.get("ok") and self.builder is not None:
-                try:
-                    if self.builder.apply_stack(cmd, float(e.t)):
-                        self._rebuild_scene(float(e.t))
-                except Exception as ex:  # the scene only: the sim already ran it
-                    log.debug("stack %r not applied to the scene: %s", cmd, ex)
+            key = (int(e.step), cmd)
+            if not d.get("ok"):
+                pass
+            elif self.builder is None:
+                self._stack_early[key] += 1
+            elif self._stack_absorb[key] > 0:  # already replayed from the info reply
+                self._stack_absorb[key] -= 1
+            elif self._apply_stack(float(e.t), cmd):
+                self._rebuild_scene(float(e.t))
         elif e.kind == "claim":
             self._say(e, f"{d.get('host')} claims {len(d.get('aircraft') or [])} aircraft ({d.get('kind') or '?'})")
         elif e.kind == "release":

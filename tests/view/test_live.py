@@ -66,3 +66,52 @@ def test_latest_frame_wins_and_bad_messages_are_counted() -> None:
             for p in pubs.values():
                 p.undeclare()
     assert src._thread is not None and not src._thread.is_alive()  # session closed, thread gone
+
+
+def test_a_late_viewer_sees_the_hazards_added_before_it_joined(tmp_path) -> None:
+    """A real ``aamcm sim``: a loss-of-control field added by a stack command, then the viewer joins; its scene
+    (from the ``info`` reply's reset data and ``stack_applied``) holds the added field, and the event of a
+    command already replayed is not applied twice."""
+    from tests.integration.conftest import Harness
+
+    h = Harness(tmp_path)
+    try:
+        h.sim("--mode", "lockstep", "--task", "T5", "--fleet", "10", "--window-h", "0.25", "--start-paused")
+        h.ready()
+        r = h.cli("ctl", *h.ctl_args(), "stack", "LOC 40.75,-73.99,300")
+        assert r.returncode == 0, r.stderr
+        src = LiveSource(h.sim_id, lambda: make_config(mode="client", connect=[launch.endpoint(h.port)]))
+        src.start()
+        try:
+            _wait(lambda: src.tick() is not None and src.feed.scene is not None, timeout=20.0)
+        finally:
+            src.close()
+        hazards = src.feed.scene["hazards"]
+        assert len(hazards) == 3  # the task's field and zone, and the one added before the viewer joined
+        added = [z for z in hazards if abs(z["lat"] - 40.75) < 1e-6 and abs(z["lon"] + 73.99) < 1e-6]
+        assert len(added) == 1 and added[0]["kind"] == "loss_of_control"
+    finally:
+        h.close()
+
+
+def test_the_info_replay_and_the_events_apply_each_command_once() -> None:
+    """Feed bookkeeping of a late join: a command both replayed from ``info`` and seen as an event counts once;
+    the same command run again at the same step (a paused sim) counts again."""
+    from sim_server.view.feed import Feed
+
+    cfg = build_config("T5", window_h=0.25, fleet=10)
+    sim = Simulation(cfg, None, [EpisodeSpec(0, 0)])
+    info = {**reset_data(sim), "stack_applied": [{"step": 0, "t": 0.0, "command": "LOC 40.75,-73.99,300"}]}
+    stack = Event("stack", 0, 0.0, None, {"command": "LOC 40.75,-73.99,300", "ok": True})
+    feed = Feed("live", "s")
+    feed.on_event(stack)  # before any scene: waits for the info reply
+    feed.on_info(info)
+    assert len(feed.scene["hazards"]) == 3
+    feed.on_event(stack)  # a second run of the command at the same step: a second field
+    assert len(feed.scene["hazards"]) == 4
+    late = Feed("live", "s")
+    late.on_info(info)
+    late.on_event(stack)  # the event of the replayed command, after the reply: skipped
+    assert len(late.scene["hazards"]) == 3
+    late.on_event(stack)
+    assert len(late.scene["hazards"]) == 4
