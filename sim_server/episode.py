@@ -3,6 +3,7 @@ server's options. One function, so that a run over zenoh and a run in-process us
 
 from __future__ import annotations
 
+import argparse
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -38,9 +39,23 @@ def parse_energy(text: str) -> tuple[float, float]:
     return lo, hi
 
 
-def parse_turns(text: str) -> tuple[float, ...]:
+TURNS_HELP = ("ablation of the MDP: heading change [deg per decision step] of the five turning actions instead of "
+              "the paper's -5,-1,0,1,5 (write --turns=-30,-5,0,5,30)")
+"""The ``--turns`` option's help; each command adds what the set does there."""
+
+
+def add_turns_option(parser: argparse.ArgumentParser, effect: str = "") -> None:
+    """The ``--turns`` option of every command that flies the action-set ablation (``effect``: the rest of its
+    help, from its own punctuation on); read it with :func:`parse_turns`."""
+    parser.add_argument("--turns", default=None, metavar="L5,L1,H,R1,R5", help=TURNS_HELP + effect)
+
+
+def parse_turns(text: str | None) -> tuple[float, ...]:
     """``"-30,-5,0,5,30"`` -> the heading changes [deg per decision step] of the turning actions 0..4 (an
-    ablation of the paper's −5, −1, 0, +1, +5: docs/model.md#5-actions); ConfigError naming the problem."""
+    ablation of the paper's −5, −1, 0, +1, +5: docs/model.md#5-actions); ConfigError naming the problem.
+    ``None`` (no ``--turns``) -> the paper's set."""
+    if text is None:
+        return SimConfig().turn_deg
     try:
         turns = tuple(float(x) for x in str(text).split(","))
     except ValueError:

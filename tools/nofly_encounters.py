@@ -68,7 +68,7 @@ from sim_server.core.scenario import load_scenario
 from sim_server.core.simulation import EpisodeSpec, Simulation
 from sim_server.core.tasks import TASKS
 from sim_server.core.terminal import NO_FLY, REACHED_VERTIPORT, TERMINAL_STATES
-from sim_server.episode import build_config, parse_energy, parse_turns
+from sim_server.episode import add_turns_option, build_config, parse_energy, parse_turns
 
 DEPARTURE_STEPS = 1  # decision steps from spawn within which a first sight counts as "at departure"
 ESCAPE_HORIZON_S = 120  # seconds of turning flight checked for the kinematic "could it get out" test
@@ -348,8 +348,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0, help="traffic seed (default: %(default)s)")
     p.add_argument("--scenario", default="nyc", help="scenario (default: %(default)s)")
     p.add_argument("--window-h", type=float, default=None, help="shorter window [h], for quick looks")
-    p.add_argument("--turns", default=None, metavar="L5,L1,H,R1,R5",
-                   help="the action-set ablation of aamcm eval --turns (write --turns=-30,-5,0,5,30)")
+    add_turns_option(p, "; as aamcm eval --turns")
     p.add_argument("--json", action="store_true", help="print one JSON line instead of the table")
     a = p.parse_args(argv)
     task = a.task.upper()
@@ -358,7 +357,7 @@ def main(argv: list[str] | None = None) -> int:
     if a.days < 1:
         p.error("--days must be >= 1")
     energy = parse_energy(a.energy)
-    turns = parse_turns(a.turns) if a.turns is not None else TURN_DEG
+    turns = parse_turns(a.turns)
     agents = split_agents(a.agents)
     if not agents:
         p.error("--agents is empty")

@@ -23,10 +23,9 @@ from multiprocessing import get_context
 import numpy as np
 
 from agent_client.cli.eval import run_chunk
-from protocol.vocabulary import TURN_DEG
 from sim_server.core.days import EVALUATION_START, STREAM_SIZE, VALIDATION_START
 from sim_server.core.terminal import CODE, LOSS_OF_CONTROL, REACHED_VERTIPORT
-from sim_server.episode import parse_energy, parse_turns
+from sim_server.episode import add_turns_option, parse_energy, parse_turns
 from sim_server.summary import bootstrap_difference, bootstrap_interval
 
 SELECTION_OFFSET = 100  # past any run's --eval-days, so no candidate was chosen on these days
@@ -48,8 +47,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="first validation day flown (default: %(default)s)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--turns", default=None, metavar="L5,L1,H,R1,R5",
-                    help="the action-set ablation of aamcm eval --turns (write --turns=-30,-5,0,5,30)")
+    add_turns_option(ap, "; as aamcm eval --turns (a checkpoint trained with another set is refused)")
     a = ap.parse_args(argv)
     if not (VALIDATION_START <= a.first and a.first + a.days <= VALIDATION_START + STREAM_SIZE):
         print(f"--first {a.first}: selection flies validation days only "
@@ -59,7 +57,7 @@ def main(argv: list[str] | None = None) -> int:
     days = list(range(a.first, a.first + a.days))
     jobs = [{"index": i, "agent": c, "days": days, "seed": a.seed, "task": a.task, "scenario": "nyc",
              "energy": parse_energy(a.energy), "window_h": None,
-             "turn_deg": parse_turns(a.turns) if a.turns is not None else TURN_DEG} for i, c in enumerate(a.candidates)]
+             "turn_deg": parse_turns(a.turns)} for i, c in enumerate(a.candidates)]
     with ProcessPoolExecutor(a.workers, mp_context=get_context("spawn")) as pool:
         results = list(pool.map(run_chunk, jobs))
     cols = [columns(r) for r in results]

@@ -25,6 +25,7 @@ import numpy as np
 from protocol.vocabulary import TURN_DEG
 from sim_server.core.days import evaluation_days
 from sim_server.core.tasks import TASKS
+from sim_server.episode import add_turns_option
 
 MAX_CHUNK_DAYS = 25  # episodes per batched simulation (memory ~ chunk × fleet slots; speed flattens beyond)
 PROGRESS_EVERY = 60  # decision steps between progress reports of a worker
@@ -48,10 +49,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "first agent)")
     p.add_argument("--out", default="out/eval", metavar="DIR", help="output folder (default: %(default)s)")
     p.add_argument("--scenario", default="nyc", metavar="NAME|PATH", help="scenario (default: %(default)s)")
-    p.add_argument("--turns", default=None, metavar="L5,L1,H,R1,R5",
-                   help="ablation of the MDP: heading change [deg per decision step] of the five turning actions "
-                        "instead of the paper's -5,-1,0,1,5 (write --turns=-30,-5,0,5,30); every agent flies it, "
-                        "and a DRL checkpoint trained with another set is refused")
+    add_turns_option(p, "; every agent flies it, and a DRL checkpoint trained with another set is refused")
     p.add_argument("--zero-population", action="store_true",
                    help="T5: fly ground risk over a zero-population raster (nobody on the ground, every P_c 0), "
                         "for a scenario that no population covers; every output says so")
@@ -112,7 +110,7 @@ def parse_args(args: argparse.Namespace) -> dict[str, Any]:
         if not 0 < window_h <= 24:
             raise ValueError(f"--window-h must be in (0, 24], got {window_h}")
     chunk = _int(args.chunk, "--chunk", 1) if args.chunk is not None else None
-    turns = parse_turns(args.turns) if getattr(args, "turns", None) is not None else TURN_DEG
+    turns = parse_turns(getattr(args, "turns", None))
     agents = split_agents(args.agents)
     if not agents:
         raise ValueError("--agents is empty")

@@ -9,7 +9,7 @@ import argparse
 import math
 
 from sim_server.core.tasks import TASKS
-from sim_server.episode import parse_setting, parse_turns
+from sim_server.episode import add_turns_option, parse_setting, parse_turns
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -45,10 +45,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="start the first task from the weights of CKPT (a best.pt or a shipped policy of the same "
                         "algorithm and network): fine-tuning. The days CKPT saw stay the new checkpoints' "
                         "(inherited_days), so aamcm eval refuses them too; another algorithm or network is refused")
-    p.add_argument("--turns", default=None, metavar="L5,L1,H,R1,R5",
-                   help="ablation of the MDP: heading change [deg per decision step] of the five turning actions "
-                        "instead of the paper's -5,-1,0,1,5 (write --turns=-30,-5,0,5,30). Recorded in every "
-                        "checkpoint; aamcm eval flies the policy only with the same --turns")
+    add_turns_option(p, ". Recorded in every checkpoint; aamcm eval flies the policy only with the same --turns")
     p.add_argument("--set", action="append", default=[], metavar="SECTION.NAME=VALUE",
                    help="ablation of the world or the reward: a dotted config override for every task, repeatable "
                         "(e.g. --set reward.vertiport_alternate=1.0); recorded in every checkpoint")
