@@ -3,7 +3,8 @@
 SACD-A's actor follows its twin critics: π(a|s) ∝ exp(Q(s, a) / α). The greedy policy that evaluation flies
 is the action the critics rate best, so it can only be as good as their *ranking* of the 7 actions. This tool
 flies a SACD-A checkpoint greedily (as ``aamcm eval`` does) on validation days with the evaluation's static
-field and, at every decision of every aircraft, reads both critics' Q(s, ·). It reports:
+field and, at every decision of every aircraft, reads both critics' Q(s, ·) (``--act critic`` flies the min
+critic's argmax instead, to compare the two policies). It reports:
 
 - the **action gap**: min-critic Q of the best action minus that of the second best;
 - the **twin disagreement**: |Q1 − Q2| on the same state and action — two critics trained on the same
@@ -31,7 +32,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from agent_client.drl.experience import FleetStepper
+from agent_client.drl.experience import FleetStepper, reached_fraction
 from agent_client.drl.sacd import SACD, Args
 from agent_client.drl.train import load_checkpoint_file
 from sim_server.core.days import STREAM_SIZE, VALIDATION_START
@@ -64,8 +65,12 @@ def learner_from_checkpoint(path: str | Path) -> SACD:
 
 
 @torch.inference_mode()
-def measure(learner: SACD, config: Any, *, days: list[int], seed: int = 0, scenario: Any = None) -> dict[str, Any]:
-    """Fly ``days`` greedily (one batched simulation) and collect the statistics of the module docstring."""
+def measure(learner: SACD, config: Any, *, days: list[int], seed: int = 0, scenario: Any = None,
+            act: str = "actor") -> dict[str, Any]:
+    """Fly ``days`` greedily (one batched simulation) and collect the statistics of the module docstring.
+    ``act``: whose argmax flies — ``actor`` (what evaluation flies) or ``critic`` (the min critic's best)."""
+    if act not in ("actor", "critic"):
+        raise ValueError(f"act must be actor or critic, not {act!r}")
     stepper = FleetStepper(config, seed=seed, days=days, n_episodes=len(days), rng=np.random.default_rng(0),
                            scenario=scenario)
     q_rows, a_rows = [], []
@@ -77,10 +82,11 @@ def measure(learner: SACD, config: Any, *, days: list[int], seed: int = 0, scena
         obs = torch.as_tensor(stepper.obs)
         if len(obs):
             q = learner.qf(obs)  # (2, n, |A|)
-            act = learner.actor.logits(obs).argmax(1)
+            greedy = learner.actor.logits(obs).argmax(1)
+            flown = greedy if act == "actor" else q.min(0).values.argmax(1)
             q_rows.append(q.permute(1, 0, 2).numpy().astype(np.float64))
-            a_rows.append(act.numpy())
-        sb = stepper.step(act.numpy() if len(obs) else np.zeros(0, dtype=np.int64))
+            a_rows.append(np.stack([greedy.numpy(), flown.numpy()], axis=1))
+        sb = stepper.step(flown.numpy() if len(obs) else np.zeros(0, dtype=np.int64))
         for i, (slot, r, done, ended) in enumerate(zip(sb.slots.tolist(), sb.reward.tolist(), sb.done.tolist(),
                                                         sb.ended.tolist(), strict=True)):
             flight_rows.setdefault(slot, []).append(n + i)
@@ -90,8 +96,9 @@ def measure(learner: SACD, config: Any, *, days: list[int], seed: int = 0, scena
                 if done:  # a real terminal state: the return is complete
                     returns.update(zip(rows, discounted_returns(np.asarray(rew), learner.args.gamma), strict=True))
         n += len(sb.slots)
+    _, terminals = stepper.drain_flights()
     q = np.concatenate(q_rows)  # (N, 2, |A|)
-    acted = np.concatenate(a_rows)
+    greedy, acted = np.concatenate(a_rows).T  # the actor's argmax, the action flown
     q_min = q.min(axis=1)
     order = np.argsort(-q_min, axis=1)
     best, second = order[:, 0], order[:, 1]
@@ -113,11 +120,14 @@ def measure(learner: SACD, config: Any, *, days: list[int], seed: int = 0, scena
         "twin_disagreement_q": quart(disagree.mean(axis=1)),
         "gap_below_twin_disagreement": float(np.mean(gap < twin_on_pair)),
         "twins_pick_same_best": float(np.mean(q[:, 0, :].argmax(1) == q[:, 1, :].argmax(1))),
-        "actor_greedy_is_critic_best": float(np.mean(acted == best)),
+        "actor_greedy_is_critic_best": float(np.mean(greedy == best)),
         "value_q": quart(q_min[idx, acted]),
         "critic_minus_return": {"mean": float(err.mean()) if len(err) else float("nan"),
                                 "rms": float(np.sqrt(np.mean(err ** 2))) if len(err) else float("nan")},
         "alpha": float(learner.alpha),
+        "act": act,
+        "flights": int(len(terminals)),
+        "reached_vertiport": reached_fraction(terminals),
     }
 
 
@@ -129,6 +139,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--days", type=int, default=4)
     ap.add_argument("--first", type=int, default=VALIDATION_START + SELECTION_OFFSET,
                     help="first validation day flown (default: %(default)s)")
+    ap.add_argument("--act", choices=("actor", "critic"), default="actor",
+                    help="fly the actor's argmax (what evaluation flies; default) or the min critic's")
     ap.add_argument("--json", action="store_true", help="print one JSON line instead of the table")
     a = ap.parse_args(argv)
     if not (VALIDATION_START <= a.first and a.first + a.days <= VALIDATION_START + STREAM_SIZE) or a.days < 1:
@@ -138,13 +150,15 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(1)
     learner = learner_from_checkpoint(a.checkpoint)
     config = build_config(a.task, energy=parse_energy(a.energy))
-    out = measure(learner, config, days=list(range(a.first, a.first + a.days)), scenario=load_scenario("nyc"))
+    out = measure(learner, config, days=list(range(a.first, a.first + a.days)), scenario=load_scenario("nyc"),
+                  act=a.act)
     out.update(checkpoint=str(a.checkpoint), task=a.task.upper(), first_day=a.first, days=a.days)
     if a.json:
         print(json.dumps(out))
         return 0
-    print(f"{a.checkpoint}: {out['decisions']:,} greedy decisions, {a.task.upper()}, {a.days} validation days "
-          f"from {a.first}, α = {out['alpha']:.2e}")
+    print(f"{a.checkpoint}: {out['decisions']:,} decisions flying the {a.act}'s argmax, {a.task.upper()}, {a.days} "
+          f"validation days from {a.first}, α = {out['alpha']:.2e}; reached a vertiport: "
+          f"{out['reached_vertiport']:.1%} of {out['flights']:,} flights")
     print("| quantity | 25 % | median | 75 % |\n|---|---|---|---|")
     for name, key in (("action gap (best − second, min critic)", "action_gap_q"),
                       ("twin disagreement |Q1 − Q2| (mean over actions)", "twin_disagreement_q"),

@@ -36,6 +36,11 @@ def test_identical_twins_agree_and_different_twins_disagree() -> None:
     assert max(same["twin_disagreement_q"]) < 1e-6 < out["twin_disagreement_q"][0]  # float rounding of the stack
     assert same["twins_pick_same_best"] > 0.99 and same["gap_below_twin_disagreement"] < 0.01
     assert same["decisions"] > 500 and np.isfinite(same["critic_minus_return"]["rms"])
+    assert 0.0 <= out["reached_vertiport"] <= 1.0 and out["flights"] > 0
+    critic = critic_gap.measure(learner, cfg, days=[2_000_100], act="critic")
+    assert critic["act"] == "critic" and critic["actor_greedy_is_critic_best"] < 1.0  # the untrained actor differs
+    with pytest.raises(ValueError, match="actor or critic"):
+        critic_gap.measure(learner, cfg, days=[2_000_100], act="q1")
 
 
 def test_it_refuses_a_ppo_checkpoint_and_evaluation_days(capsys) -> None:
