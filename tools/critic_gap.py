@@ -31,15 +31,14 @@ from typing import Any
 
 import numpy as np
 import torch
+from select_policy import SELECTION_OFFSET, validation_window_error  # its neighbour in tools/ (on sys.path as a script)
 
 from agent_client.drl.experience import FleetStepper, reached_fraction
 from agent_client.drl.sacd import SACD, Args
 from agent_client.drl.train import load_checkpoint_file
-from sim_server.core.days import STREAM_SIZE, VALIDATION_START
+from sim_server.core.days import VALIDATION_START
 from sim_server.core.scenario import load_scenario
 from sim_server.episode import build_config, parse_energy
-
-SELECTION_OFFSET = 100  # the days tools/select_policy.py flies: no run selected on them
 
 
 def discounted_returns(rewards: np.ndarray, gamma: float) -> np.ndarray:
@@ -143,9 +142,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="fly the actor's argmax (what evaluation flies; default) or the min critic's")
     ap.add_argument("--json", action="store_true", help="print one JSON line instead of the table")
     a = ap.parse_args(argv)
-    if not (VALIDATION_START <= a.first and a.first + a.days <= VALIDATION_START + STREAM_SIZE) or a.days < 1:
-        print(f"--first {a.first} --days {a.days}: this tool flies validation days only "
-              f"({VALIDATION_START}..{VALIDATION_START + STREAM_SIZE - 1})", file=sys.stderr)
+    why = validation_window_error(a.first, a.days)
+    if why:
+        print(why, file=sys.stderr)
         return 2
     torch.set_num_threads(1)
     learner = learner_from_checkpoint(a.checkpoint)

@@ -31,6 +31,14 @@ from sim_server.summary import bootstrap_difference, bootstrap_interval
 SELECTION_OFFSET = 100  # past any run's --eval-days, so no candidate was chosen on these days
 
 
+def validation_window_error(first: int, days: int) -> str | None:
+    """Why ``days`` days from ``first`` are not a stretch of the validation stream (None when they are)."""
+    if days >= 1 and VALIDATION_START <= first and first + days <= VALIDATION_START + STREAM_SIZE:
+        return None
+    return (f"--first {first} --days {days}: flies validation days only "
+            f"({VALIDATION_START}..{VALIDATION_START + STREAM_SIZE - 1}), never evaluation days ({EVALUATION_START}..)")
+
+
 def columns(result: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per-flight (day, reached a vertiport, loss of control) of one candidate's chunk."""
     term = result["terminal"]
@@ -49,10 +57,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     add_turns_option(ap, "; as aamcm eval --turns (a checkpoint trained with another set is refused)")
     a = ap.parse_args(argv)
-    if not (VALIDATION_START <= a.first and a.first + a.days <= VALIDATION_START + STREAM_SIZE):
-        print(f"--first {a.first}: selection flies validation days only "
-              f"({VALIDATION_START}..{VALIDATION_START + STREAM_SIZE - 1}), never evaluation days "
-              f"({EVALUATION_START}..)", file=sys.stderr)
+    why = validation_window_error(a.first, a.days)
+    if why:
+        print(why, file=sys.stderr)
         return 2
     days = list(range(a.first, a.first + a.days))
     jobs = [{"index": i, "agent": c, "days": days, "seed": a.seed, "task": a.task, "scenario": "nyc",

@@ -243,14 +243,13 @@ class Feed:
             cmd = str(d.get("command", ""))
             self._say(e, f"stack {cmd!r}: {'ok' if d.get('ok') else 'failed'}")
             key = (int(e.step), cmd)
-            if not d.get("ok"):
-                pass
-            elif self.builder is None:
-                self._stack_early[key] += 1
-            elif self._stack_absorb[key] > 0:  # already replayed from the info reply
-                self._stack_absorb[key] -= 1
-            elif self._apply_stack(float(e.t), cmd):
-                self._rebuild_scene(float(e.t))
+            if d.get("ok"):
+                if self.builder is None:
+                    self._stack_early[key] += 1
+                elif self._stack_absorb[key] > 0:  # already replayed from the info reply
+                    self._stack_absorb[key] -= 1
+                elif self._apply_stack(float(e.t), cmd):
+                    self._rebuild_scene(float(e.t))
         elif e.kind == "claim":
             self._say(e, f"{d.get('host')} claims {len(d.get('aircraft') or [])} aircraft ({d.get('kind') or '?'})")
         elif e.kind == "release":
