@@ -25,7 +25,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
@@ -34,8 +33,8 @@ import torch
 from select_policy import SELECTION_OFFSET, validation_window_error  # its neighbour in tools/ (on sys.path as a script)
 
 from agent_client.drl.experience import FleetStepper, reached_fraction
-from agent_client.drl.sacd import SACD, Args
-from agent_client.drl.train import load_checkpoint_file
+from agent_client.drl.sacd import SACD
+from agent_client.drl.train import load_checkpoint_file, make_algo_args
 from sim_server.core.days import VALIDATION_START
 from sim_server.core.scenario import load_scenario
 from sim_server.episode import build_config, parse_energy
@@ -56,9 +55,7 @@ def learner_from_checkpoint(path: str | Path) -> SACD:
     ckpt = load_checkpoint_file(path)
     if ckpt.get("algo") != "sacd-a":
         raise SystemExit(f"{path}: a {ckpt.get('algo')!r} checkpoint; this tool reads SACD-A critics")
-    known = {f.name for f in fields(Args)}
-    args = Args(**{**{k: v for k, v in ckpt["args"].items() if k in known}, "compile": False, "buffer_size": 1})
-    learner = SACD(args, seed=0)
+    learner = SACD(make_algo_args("sacd-a", {**ckpt["args"], "compile": False, "buffer_size": 1}), seed=0)
     learner.load_weights(ckpt["weights"])
     return learner
 
