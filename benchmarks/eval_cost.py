@@ -17,6 +17,13 @@ also the batch: a chunk of D days is one simulation of D episodes, so the agent 
 aircraft per call (``aamcm eval`` flies chunks of up to 25 days). ``--baseline REF`` measures the code of
 git ``REF`` the same way (``git archive``, alternating with the current code).
 
+``--stages`` also splits a DRL agent's ``act`` into the stages of its forward pass
+(``GreedyPolicy.logits``'s clock), counts the forward pass's multiply-adds per row
+(``GreedyPolicy.multiply_adds``) and times a 4,096 × 256 by 256 × 256 matrix product on this core: the
+**floor** is what a day would cost if the network ran at that product's rate and nothing else changed
+(``network_floor_us_per_row``; ``floor_ratio_per_aircraft_step`` against the first agent's cost per
+aircraft-step), the bound below which no kernel work on this network brings acting.
+
 ``--profile AGENT`` runs one chunk of that agent under cProfile in this process instead and prints the
 top functions by cumulative time (to stderr) before the JSON line.
 """
@@ -44,7 +51,20 @@ def job(agent: str, task: str, days: int) -> dict[str, Any]:
             "seed": 0, "scenario": "nyc", "window_h": None, "zero_population": False}
 
 
-def measure(agent: str, task: str, days: int) -> dict[str, float]:
+def matmul_gflops(seconds: float = 0.5) -> float:
+    """This core's float32 rate [GFLOP/s] on a 4,096 × 256 by 256 × 256 product (torch, one thread)."""
+    import torch
+
+    a, b = torch.randn(4096, 256), torch.randn(256, 256)
+    a @ b
+    n, t0 = 0, time.process_time()
+    while time.process_time() - t0 < seconds:
+        a @ b
+        n += 1
+    return 2 * 4096 * 256 * 256 * n / (time.process_time() - t0) / 1e9
+
+
+def measure(agent: str, task: str, days: int, stages: bool = False) -> dict[str, Any]:
     """CPU seconds of one ``run_chunk`` of ``agent`` in this process (after building the agent once)."""
     import torch
 
@@ -82,16 +102,48 @@ def measure(agent: str, task: str, days: int) -> dict[str, float]:
     acts[cls] = cls.act
     cls.act = timed_act  # type: ignore[method-assign]
     local.observation_batch = counting  # type: ignore[assignment]
+    from agent_client.drl.attention import VP_FEATURES
+    from agent_client.drl.inference import GreedyPolicy
+    from sim_server.core.features import VP_SLICE
+
+    real_logits, stage_s, forward = GreedyPolicy.logits, {}, {"rows": 0, "calls": 0, "multiply_adds": 0}
+
+    def staged_logits(self: GreedyPolicy, obs: Any, clock: Any = None) -> Any:
+        last = [time.process_time()]
+
+        def tick(stage: str) -> None:
+            now = time.process_time()
+            stage_s[stage] = stage_s.get(stage, 0.0) + now - last[0]
+            last[0] = now
+
+        forward["rows"] += len(obs)
+        forward["calls"] += 1
+        forward["multiply_adds"] = self.multiply_adds((obs.shape[1] - VP_SLICE.start) // VP_FEATURES)
+        return real_logits(self, obs, clock=tick)
+
+    if stages:
+        GreedyPolicy.logits = staged_logits  # type: ignore[method-assign]
     t0, w0 = time.process_time(), time.perf_counter()
     try:
         out = run_chunk(job(agent, task, days), progress=lambda _x: None)
     finally:
         cls.act, local.observation_batch = acts[cls], real_batch  # type: ignore[method-assign]
+        GreedyPolicy.logits = real_logits  # type: ignore[method-assign]
     cpu, wall = time.process_time() - t0, time.perf_counter() - w0
-    return {"cpu_s_per_day": cpu / days, "wall_s_per_day": wall / days,
-            "observe_cpu_s_per_day": parts["observe"] / days, "act_cpu_s_per_day": parts["act"] / days,
-            "aircraft_steps_per_day": steps[0] / days, "us_per_aircraft_step": 1e6 * cpu / max(1, steps[0]),
-            "flights": float(len(out["terminal"]))}
+    result: dict[str, Any] = {
+        "cpu_s_per_day": cpu / days, "wall_s_per_day": wall / days,
+        "observe_cpu_s_per_day": parts["observe"] / days, "act_cpu_s_per_day": parts["act"] / days,
+        "aircraft_steps_per_day": steps[0] / days, "us_per_aircraft_step": 1e6 * cpu / max(1, steps[0]),
+        "flights": float(len(out["terminal"]))}
+    if stages and forward["rows"]:
+        rate = matmul_gflops()
+        result.update({
+            "stages_us_per_row": {k: round(1e6 * v / forward["rows"], 3) for k, v in stage_s.items()},
+            "rows_per_call": round(forward["rows"] / forward["calls"], 1),
+            "multiply_adds_per_row": forward["multiply_adds"], "matmul_gflops": round(rate, 1),
+            "network_floor_us_per_row": round(2 * forward["multiply_adds"] / rate / 1e3, 3),
+            "forward_rows_per_day": forward["rows"] / days})
+    return result
 
 
 def _scenario() -> Any:
@@ -104,7 +156,30 @@ def _run_worker(agent: str, a: argparse.Namespace, tree: Path = ROOT) -> dict[st
     # imported here, in the parent only: a worker runs with a baseline tree first on its path, which may predate it
     from benchmarks.workers import run_json_worker
 
-    return run_json_worker(__file__, ["--worker", agent, "--task", a.task, "--days", str(a.days)], tree, agent)
+    return run_json_worker(__file__, ["--worker", agent, "--task", a.task, "--days", str(a.days)]
+                           + (["--stages"] if a.stages else []), tree, agent)
+
+
+def _median(values: list[Any]) -> Any:
+    """Median of the repeats' figures, key by key for a dict of figures."""
+    if isinstance(values[0], dict):
+        return {k: _median([v[k] for v in values]) for k in values[0]}
+    return round(statistics.median(values), 3)
+
+
+def _floor_us_per_aircraft_step(rs: list[dict[str, Any]]) -> float | None:
+    """Median over repeats of a day's cost per aircraft-step with the network at the matrix-product rate: the
+    measured cost outside ``act``, plus ``act``'s Python outside the forward pass, plus the forward pass's
+    multiply-adds at :func:`matmul_gflops`."""
+    floors = []
+    for r in rs:
+        if "network_floor_us_per_row" not in r:
+            return None
+        forward_s = sum(r["stages_us_per_row"].values()) * r["forward_rows_per_day"] / 1e6
+        other_s = r["cpu_s_per_day"] - forward_s
+        floors.append((1e6 * other_s + r["network_floor_us_per_row"] * r["forward_rows_per_day"])
+                      / r["aircraft_steps_per_day"])
+    return statistics.median(floors)
 
 
 def main() -> None:
@@ -114,11 +189,13 @@ def main() -> None:
     p.add_argument("--days", type=int, default=1, help="traffic days per measurement (one chunk)")
     p.add_argument("--repeat", type=int, default=1)
     p.add_argument("--baseline", metavar="GIT_REF", help="also measure the code of this commit (alternating)")
+    p.add_argument("--stages", action="store_true", help="split a DRL agent's act into its forward pass's stages "
+                   "and print the arithmetic floor (see the module docstring)")
     p.add_argument("--profile", metavar="AGENT", help="profile one chunk of AGENT with cProfile (stderr)")
     p.add_argument("--worker", metavar="AGENT", help=argparse.SUPPRESS)
     a = p.parse_args()
     if a.worker:
-        print(json.dumps(measure(a.worker, a.task, a.days)))
+        print(json.dumps(measure(a.worker, a.task, a.days, a.stages)))
         return
     if a.profile:
         prof = cProfile.Profile()
@@ -148,13 +225,19 @@ def main() -> None:
         target = result if tree == "current" else result.setdefault("baseline", {})
         for agent in agents:
             rs = runs[tree, agent]
-            target[agent] = {k: round(statistics.median(r[k] for r in rs), 3) for k in rs[0]}
+            target[agent] = {k: _median([r[k] for r in rs]) for k in rs[0]}
             target[agent]["cpu_range"] = [round(min(r["cpu_s_per_day"] for r in rs), 3),
                                           round(max(r["cpu_s_per_day"] for r in rs), 3)]
         ref = target[agents[0]]
         target["ratio"] = {g: round(target[g]["cpu_s_per_day"] / ref["cpu_s_per_day"], 3) for g in agents}
         target["ratio_per_aircraft_step"] = {g: round(target[g]["us_per_aircraft_step"] / ref["us_per_aircraft_step"],
                                                       3) for g in agents}
+        for g in agents:
+            floor = _floor_us_per_aircraft_step(runs[tree, g])
+            if floor is not None:
+                target[g]["floor_us_per_aircraft_step"] = round(floor, 3)
+                ratios = target.setdefault("floor_ratio_per_aircraft_step", {})
+                ratios[g] = round(floor / ref["us_per_aircraft_step"], 3)
     result["loadavg_before_after"] = [round(load0[0], 2), round(os.getloadavg()[0], 2)]
     print(json.dumps(result))
 

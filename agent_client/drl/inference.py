@@ -16,6 +16,8 @@ A snapshot does not follow later weight changes: build a new one after training 
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -24,6 +26,10 @@ from torch import nn
 from sim_server.core.features import N_WPT, VP_SLICE, WPT_SLICE
 
 from .attention import QUERY_SLICES, VP_FEATURES, WPT_FEATURES, AttentionEncoder, ChunkedTokenPool
+
+
+def _no_clock(_stage: str) -> None:
+    pass
 
 
 def policy_head(policy: nn.Module) -> nn.Linear:
@@ -58,9 +64,26 @@ class GreedyPolicy:
         head = policy_head(policy)
         self._head = (head.weight, head.bias)
 
+    def multiply_adds(self, n_vertiports: int) -> int:
+        """Multiply-adds of one row's forward pass with ``n_vertiports`` vertiport tokens (dense, unmasked).
+
+        What the arithmetic of acting costs, whatever the kernels: the benchmark's floor
+        (``benchmarks/eval_cost.py --stages``) divides it by this core's matrix-product rate."""
+        (q1, _), (q2, _) = self._q_layers
+        total = q1.numel() + q2.numel()
+        for (w1, _), (query_map, _, to_out, mass_to_out), tokens in zip(self._firsts, self._maps,
+                                                                       (N_WPT, n_vertiports), strict=True):
+            d_h = w1.shape[0]
+            total += query_map.numel() + to_out.numel() + mass_to_out.numel()  # u and s; pooled and mass out
+            total += tokens * (w1.numel() + 2 * self._num_heads * d_h)  # hidden; scores; pooled
+        return total + sum(w.numel() for w, _ in self._out_layers) + self._head[0].numel()
+
     @torch.inference_mode()
-    def logits(self, obs: np.ndarray) -> torch.Tensor:
-        """(n, |A|) logits of normalised float32 observations (n, D), as ``policy.logits``."""
+    def logits(self, obs: np.ndarray, clock: Callable[[str], None] | None = None) -> torch.Tensor:
+        """(n, |A|) logits of normalised float32 observations (n, D), as ``policy.logits``.
+
+        ``clock``, if given, is called with each stage's name as it ends (``prepare``, ``query``, ``u_s``,
+        ``tokens``, ``context``, ``output``): what the benchmark times; the arithmetic is the same either way."""
         n = obs.shape[0]
         n_vp, rest = divmod(obs.shape[1] - VP_SLICE.start, VP_FEATURES)
         if n_vp < 0 or rest:
@@ -72,22 +95,30 @@ class GreedyPolicy:
         x = torch.from_numpy(obs)
         query = torch.cat([x[:, sl] for sl in QUERY_SLICES], dim=1)
         feats = (x[:, WPT_SLICE].reshape(n, N_WPT, WPT_FEATURES), x[:, VP_SLICE.start:].reshape(n, n_vp, VP_FEATURES))
+        tick = clock or _no_clock
+        tick("prepare")
         (w1, b1), (w2, b2) = self._q_layers
         q = F.linear(F.linear(query, w1, b1).relu_(), w2, b2)
+        tick("query")
         flat: list[torch.Tensor] = []
         for f, (fw, fb), (query_map, query_bias, _, _) in zip(feats, self._firsts, self._maps, strict=True):
             u_s = torch.addmm(query_bias, q, query_map).view(n, self._num_heads, -1)
             flat += [f, fw, fb, u_s[..., :-1], u_s[..., -1]]
+        tick("u_s")
         pad_mask = torch.from_numpy(pad & ~empty[:, None])
         _, pooled_mass = ChunkedTokenPool.pool(pad_mask, 2, *flat)
+        tick("tokens")
         out = self._const
         for (_, _, to_out, mass_to_out), pooled, mass in zip(self._maps, pooled_mass[:2], pooled_mass[2:],
                                                              strict=True):
             out = out + pooled.reshape(n, -1) @ to_out + mass @ mass_to_out
         ctx = out.masked_fill(torch.from_numpy(empty)[:, None], 0.0)
+        tick("context")
         (w1, b1), (w2, b2) = self._out_layers
         h = F.linear(F.linear(torch.cat([q, ctx], dim=-1), w1, b1).relu_(), w2, b2).relu_()
-        return F.linear(h, *self._head)
+        logits = F.linear(h, *self._head)
+        tick("output")
+        return logits
 
     def actions(self, obs: np.ndarray) -> np.ndarray:
         """argmax_a π(a|s) for normalised observations (n, D), int64."""

@@ -134,3 +134,20 @@ def test_greedy_policy_is_the_module_bit_for_bit(kind) -> None:
             want = policy.logits(torch.as_tensor(x))
         assert torch.equal(fast.logits(x), want)
     assert fast.actions(obs[:0]).shape == (0,)
+
+
+def test_greedy_policy_counts_its_multiply_adds_and_times_its_stages() -> None:
+    """The benchmark's arithmetic floor (benchmarks/eval_cost.py --stages) rests on two things: the count of
+    multiply-adds is what torch's own FLOP counter sees the forward pass run, and the clock splits a call
+    into its stages in order without changing the logits."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    fast = GreedyPolicy(policy_from_checkpoint(load_checkpoint(shipped_policy("d2mav-a"))))
+    obs = _observations()
+    with FlopCounterMode(display=False) as counter:
+        plain = fast.logits(obs)
+    assert counter.get_total_flops() == 2 * len(obs) * fast.multiply_adds(29)
+    assert fast.multiply_adds(3) < fast.multiply_adds(29)  # each vertiport token adds its share
+    stages: list[str] = []
+    assert torch.equal(fast.logits(obs, clock=stages.append), plain)
+    assert stages == ["prepare", "query", "u_s", "tokens", "context", "output"]
