@@ -51,19 +51,6 @@ def job(agent: str, task: str, days: int) -> dict[str, Any]:
             "seed": 0, "scenario": "nyc", "window_h": None, "zero_population": False}
 
 
-def matmul_gflops(seconds: float = 0.5) -> float:
-    """This core's float32 rate [GFLOP/s] on a 4,096 × 256 by 256 × 256 product (torch, one thread)."""
-    import torch
-
-    a, b = torch.randn(4096, 256), torch.randn(256, 256)
-    a @ b
-    n, t0 = 0, time.process_time()
-    while time.process_time() - t0 < seconds:
-        a @ b
-        n += 1
-    return 2 * 4096 * 256 * 256 * n / (time.process_time() - t0) / 1e9
-
-
 def measure(agent: str, task: str, days: int, stages: bool = False) -> dict[str, Any]:
     """CPU seconds of one ``run_chunk`` of ``agent`` in this process (after building the agent once)."""
     import torch
@@ -136,13 +123,10 @@ def measure(agent: str, task: str, days: int, stages: bool = False) -> dict[str,
         "aircraft_steps_per_day": steps[0] / days, "us_per_aircraft_step": 1e6 * cpu / max(1, steps[0]),
         "flights": float(len(out["terminal"]))}
     if stages and forward["rows"]:
-        rate = matmul_gflops()
         result.update({
             "stages_us_per_row": {k: round(1e6 * v / forward["rows"], 3) for k, v in stage_s.items()},
             "rows_per_call": round(forward["rows"] / forward["calls"], 1),
-            "multiply_adds_per_row": forward["multiply_adds"], "matmul_gflops": round(rate, 1),
-            "network_floor_us_per_row": round(2 * forward["multiply_adds"] / rate / 1e3, 3),
-            "forward_rows_per_day": forward["rows"] / days})
+            "multiply_adds_per_row": forward["multiply_adds"], "forward_rows_per_day": forward["rows"] / days})
     return result
 
 
@@ -156,8 +140,9 @@ def _run_worker(agent: str, a: argparse.Namespace, tree: Path = ROOT) -> dict[st
     # imported here, in the parent only: a worker runs with a baseline tree first on its path, which may predate it
     from benchmarks.workers import run_json_worker
 
+    stages = a.stages and tree == ROOT  # the stages' clock is this code's (a baseline tree runs as it is)
     return run_json_worker(__file__, ["--worker", agent, "--task", a.task, "--days", str(a.days)]
-                           + (["--stages"] if a.stages else []), tree, agent)
+                           + (["--stages"] if stages else []), tree, agent)
 
 
 def _median(values: list[Any]) -> Any:
@@ -167,18 +152,16 @@ def _median(values: list[Any]) -> Any:
     return round(statistics.median(values), 3)
 
 
-def _floor_us_per_aircraft_step(rs: list[dict[str, Any]]) -> float | None:
-    """Median over repeats of a day's cost per aircraft-step with the network at the matrix-product rate: the
-    measured cost outside ``act``, plus ``act``'s Python outside the forward pass, plus the forward pass's
-    multiply-adds at :func:`matmul_gflops`."""
+def _floor_us_per_aircraft_step(rs: list[dict[str, Any]], gflops: float) -> float | None:
+    """Median over repeats of a day's cost per aircraft-step with the network at the matrix-product rate
+    ``gflops``: the measured cost outside the forward pass plus the forward pass's multiply-adds at that rate."""
     floors = []
     for r in rs:
-        if "network_floor_us_per_row" not in r:
+        if "multiply_adds_per_row" not in r:
             return None
         forward_s = sum(r["stages_us_per_row"].values()) * r["forward_rows_per_day"] / 1e6
-        other_s = r["cpu_s_per_day"] - forward_s
-        floors.append((1e6 * other_s + r["network_floor_us_per_row"] * r["forward_rows_per_day"])
-                      / r["aircraft_steps_per_day"])
+        floor_s = 2 * r["multiply_adds_per_row"] * r["forward_rows_per_day"] / (gflops * 1e9)
+        floors.append(1e6 * (r["cpu_s_per_day"] - forward_s + floor_s) / r["aircraft_steps_per_day"])
     return statistics.median(floors)
 
 
@@ -221,6 +204,10 @@ def main() -> None:
             for tree, path in trees.items():
                 for agent in agents:
                     runs[tree, agent].append(_run_worker(agent, a, path))
+    if a.stages:
+        from benchmarks.workers import matmul_gflops
+
+        gflops = result["matmul_gflops"] = round(matmul_gflops(), 1)
     for tree in trees:
         target = result if tree == "current" else result.setdefault("baseline", {})
         for agent in agents:
@@ -233,8 +220,9 @@ def main() -> None:
         target["ratio_per_aircraft_step"] = {g: round(target[g]["us_per_aircraft_step"] / ref["us_per_aircraft_step"],
                                                       3) for g in agents}
         for g in agents:
-            floor = _floor_us_per_aircraft_step(runs[tree, g])
+            floor = _floor_us_per_aircraft_step(runs[tree, g], gflops) if a.stages else None
             if floor is not None:
+                target[g]["network_floor_us_per_row"] = round(2 * target[g]["multiply_adds_per_row"] / gflops / 1e3, 3)
                 target[g]["floor_us_per_aircraft_step"] = round(floor, 3)
                 ratios = target.setdefault("floor_ratio_per_aircraft_step", {})
                 ratios[g] = round(floor / ref["us_per_aircraft_step"], 3)

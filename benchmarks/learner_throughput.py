@@ -15,6 +15,11 @@ departures (``--warmup`` decision steps; T5 at 4 episodes then has ~290 aircraft
   switched off: SACD-A collection samples from the actor (as after ``learning_starts``) into the buffer,
   D2MAV-A collection is the rollout (policy and value forward, GAE) without ``PPO.update``.
 
+``sacd_update_gflop`` / ``ppo_minibatch_gflop`` are the FLOPs of one update / minibatch step, forward and
+backward, as torch's FLOP counter counts them (eager code only); with ``matmul_gflops``, this core's rate on a
+4,096 × 256 by 256 × 256 product (measured by the parent), they give ``*_floor_updates_per_s``, the rate if
+every FLOP ran at that product's speed, and ``*_fraction_of_matmul_rate``, how near the measured rate is.
+
 The machine this runs on is shared and noisy, so ``--baseline REF`` measures the code of git ``REF``
 (``git archive`` into a temporary folder) the same way, alternating baseline and current in fresh
 subprocesses ``--repeat`` times, and reports the medians of both and their ratio (``speedup``). Without
@@ -61,6 +66,7 @@ def measure(task: str, episodes: int, warmup: int, seconds: float, seed: int,
     """One measurement of the code that ``agent_client`` resolves to in this process."""
     import numpy as np
     import torch
+    from torch.utils.flop_counter import FlopCounterMode
 
     from agent_client.drl.experience import FleetStepper
     from agent_client.drl.ppo import PPO
@@ -99,6 +105,10 @@ def measure(task: str, episodes: int, warmup: int, seconds: float, seed: int,
         out["sacd_compile_s"] = time.perf_counter() - t0
     n, dt = _timed(sacd.update, seconds)
     out["sacd_updates_per_s"] = n / dt
+    if not sacd_extra:  # the arithmetic of one update, forward and backward (torch's own FLOP counter)
+        with FlopCounterMode(display=False) as flops:
+            sacd.update()
+        out["sacd_update_gflop"] = flops.get_total_flops() / 1e9
 
     # ---- D2MAV-A: rollout without the update, then the update on one rollout
     ppo = PPO(PPOArgs(**ppo_extra), seed=seed)
@@ -126,6 +136,11 @@ def measure(task: str, episodes: int, warmup: int, seconds: float, seed: int,
     out["ppo_samples_per_s"] = calls * ppo.args.update_epochs * n_rows / dt
     out["ppo_updates_per_s"] = (ppo.updates - u0) / dt
     out["ppo_rollout_rows"] = float(n_rows)
+    if not ppo_extra:
+        u0 = ppo.updates
+        with FlopCounterMode(display=False) as flops:
+            real_update(*batch)
+        out["ppo_minibatch_gflop"] = flops.get_total_flops() / 1e9 / max(1, ppo.updates - u0)
     return out
 
 
@@ -187,10 +202,19 @@ def main() -> None:
         for _ in range(a.repeat):
             for name, tree in trees.items():
                 runs[name].append(_run_worker(tree, a, compile_nets=a.compile if name == "current" else None))
+    from benchmarks.workers import matmul_gflops
+
+    rate = result["matmul_gflops"] = round(matmul_gflops(), 1)
     for name, rs in runs.items():
         med = {k: statistics.median(r[k] for r in rs) for k in rs[0]}
         target = result if name == "current" else result.setdefault("baseline", {})
-        target.update({k: round(v, 1) for k, v in med.items()})
+        target.update({k: round(v, 3 if k.endswith("_gflop") else 1) for k, v in med.items()})
+        # the arithmetic floor: the update at the matrix product's rate, and how near the measured rate is to it
+        for algo, per_s, gflop in (("sacd", "sacd_updates_per_s", "sacd_update_gflop"),
+                                   ("ppo", "ppo_updates_per_s", "ppo_minibatch_gflop")):
+            if gflop in med:
+                target[f"{algo}_floor_updates_per_s"] = round(rate / med[gflop], 1)
+                target[f"{algo}_fraction_of_matmul_rate"] = round(med[per_s] * med[gflop] / rate, 3)
         target["range"] = {k: [round(min(r[k] for r in rs), 1), round(max(r[k] for r in rs), 1)] for k in KEYS}
     if a.baseline:
         result["speedup"] = {k: round(result[k] / result["baseline"][k], 2) for k in KEYS}
