@@ -105,7 +105,8 @@ def measure(agent: str, task: str, days: int, stages: bool = False) -> dict[str,
 
         forward["rows"] += len(obs)
         forward["calls"] += 1
-        forward["multiply_adds"] = self.multiply_adds((obs.shape[1] - VP_SLICE.start) // VP_FEATURES)
+        if not forward["multiply_adds"]:  # once: the network and the scenario's vertiports do not change
+            forward["multiply_adds"] = self.multiply_adds((obs.shape[1] - VP_SLICE.start) // VP_FEATURES)
         return real_logits(self, obs, clock=tick)
 
     if stages:
