@@ -4,8 +4,8 @@ Each training run keeps the ``best.pt`` of its own short validation (the first `
 the validation stream). To choose *between* runs without touching the held-out evaluation days, this
 tool flies every candidate on a later stretch of the validation stream (default: 20 days from
 2,000,100, which no run's ``--eval-days`` reaches) with the evaluation's static field, and prints the
-reached-vertiport and loss-of-control fractions with the paired difference against the first candidate
-(the bootstrap over days of ``aamcm eval``, ``sim_server.summary``).
+reached-vertiport, loss-of-control, no-fly, out-of-energy and destination fractions with the paired
+difference against the first candidate (the bootstrap over days of ``aamcm eval``, ``sim_server.summary``).
 
     python tools/select_policy.py --task T5 d2mav-a:runs/a/T5/best.pt d2mav-a:runs/b/T5/best.pt
 
@@ -78,7 +78,7 @@ def main(argv: list[str] | None = None) -> int:
                           "reached": round(100 * iv["mean"], 2), "reached_2sd": round(50 * (iv["hi"] - iv["lo"]), 2),
                           "loss_of_control": round(100 * float(loc.mean()), 2),
                           **{s: round(100 * float((r["terminal"] == CODE[s]).mean()), 2)
-                             for s in ("no_fly", "out_of_energy")},
+                             for s in ("no_fly", "out_of_energy", "destination")},
                           "minus_first_reached": round(100 * d["mean"], 2),
                           "minus_first_2sd": round(50 * (d["hi"] - d["lo"]), 2)}))
     print(json.dumps({"best": a.candidates[int(np.argmax(scores))]}))
