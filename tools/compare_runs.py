@@ -17,7 +17,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from agent_client.drl.train import read_metrics
+from agent_client.drl import train
 
 
 def parse_run(text: str) -> tuple[str, Path]:
@@ -34,13 +34,9 @@ def parse_run(text: str) -> tuple[str, Path]:
 def task_curves(metrics: Path, task: str) -> tuple[list[float], list[float], list[tuple[float, float]]]:
     """(transitions, rolling return) of every iteration of ``task`` and (transitions, validation score) of
     its evaluated iterations; ValueError when the run never trained ``task``."""
-    rows = [r for r in read_metrics(metrics) if r["task"] == task]
-    if not rows:
+    x, ret, ev = train.task_curves(train.read_metrics(metrics), task, lambda r: float(r["env_steps"]) / 1e6)
+    if not x:
         raise ValueError(f"{metrics}: the run has no iteration of task {task}")
-    x = [float(r["env_steps"]) / 1e6 for r in rows]
-    ret = [float(r["charts/rolling_return"]) if r["charts/rolling_return"] else float("nan") for r in rows]
-    ev = [(float(r["env_steps"]) / 1e6, float(r["charts/eval_reached_vertiport"])) for r in rows
-          if r["charts/eval_reached_vertiport"]]
     return x, ret, ev
 
 

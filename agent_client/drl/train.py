@@ -32,7 +32,7 @@ import math
 import os
 import time
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -316,6 +316,17 @@ def read_metrics(path: str | Path) -> list[dict[str, str]]:
         return list(csv.DictReader(f))
 
 
+def task_curves(rows: Sequence[dict[str, str]], task: str, x_of: Callable[[dict[str, str]], float]
+                ) -> tuple[list[float], list[float], list[tuple[float, float]]]:
+    """Of metrics.csv ``rows``, task ``task``'s (x, rolling return) at every iteration (NaN before the first
+    flight ended) and (x, validation score) at its evaluated ones; ``x_of`` reads x from a row (the
+    learning curve's iteration, tools/compare_runs.py's transitions)."""
+    rs = [r for r in rows if r["task"] == task]
+    ret = [float(r["charts/rolling_return"]) if r["charts/rolling_return"] else math.nan for r in rs]
+    ev = [(x_of(r), float(r["charts/eval_reached_vertiport"])) for r in rs if r["charts/eval_reached_vertiport"]]
+    return [x_of(r) for r in rs], ret, ev
+
+
 def plot_learning_curve(metrics_csv: Path, out_png: Path, title: str = "") -> None:
     """Rolling-mean flight return (top) and evaluation score (bottom) against iterations, one colour per task."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -327,12 +338,8 @@ def plot_learning_curve(metrics_csv: Path, out_png: Path, title: str = "") -> No
     ax1, ax2 = fig.subplots(2, 1, sharex=True)
     tasks = list(dict.fromkeys(r["task"] for r in rows))
     for task in tasks:
-        rs = [r for r in rows if r["task"] == task]
-        x = [int(r["global_iteration"]) for r in rs]
-        y = [float(r["charts/rolling_return"]) if r["charts/rolling_return"] else np.nan for r in rs]
+        x, y, ev = task_curves(rows, task, lambda r: int(r["global_iteration"]))
         (line,) = ax1.plot(x, y, label=task)
-        ev = [(int(r["global_iteration"]), float(r["charts/eval_reached_vertiport"])) for r in rs
-              if r["charts/eval_reached_vertiport"]]
         if ev:
             ax2.plot(*zip(*ev, strict=True), marker="o", color=line.get_color(), label=task)
         if x:
