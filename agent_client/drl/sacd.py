@@ -34,7 +34,8 @@ from sim_server.core.actions import N_ACTIONS
 from sim_server.core.features import OBS_DIM
 
 from .attention import Adam, AttentionEncoder, StackedAttentionEncoder, StackedLinear, compiled, layer_init
-from .experience import FleetStepper
+from .experience import FleetStepper, StepBatch
+from .nstep import NStepReturns
 
 ALGO = "sacd-a"
 METRICS = ("losses/qf1_loss", "losses/qf2_loss", "losses/qf1_values", "losses/actor_loss", "losses/alpha_loss",
@@ -49,6 +50,9 @@ class Args:
     """decision steps of the batched simulation per training iteration (paper: 64)"""
     gamma: float = 0.99
     """discount factor per 5-s decision step (Christodoulou 2019)"""
+    n_step: int = 1
+    """steps summed into each replay target before bootstrapping (1: Christodoulou's one-step target; n > 1:
+    ``agent_client.drl.nstep``, docs/training.md#sacd-a-n-step-returns-round-9)"""
     buffer_size: int = 1_000_000
     """replay capacity in aircraft transitions (Christodoulou: 1 M; the paper needed 4 M, then 8 M)"""
     keep_buffer_across_tasks: bool = True
@@ -195,15 +199,17 @@ class ReplayBuffer:
         self.actions = np.zeros(capacity, dtype=np.int64)
         self.rewards = np.zeros(capacity, dtype=np.float32)
         self.dones = np.zeros(capacity, dtype=np.float32)
+        self.discounts = np.zeros(capacity, dtype=np.float32)  # γ^m of each row's bootstrap (n-step returns)
         self.pos = 0
         self.size = 0
 
     def add(self, obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray, next_obs: np.ndarray,
-            dones: np.ndarray) -> None:
+            dones: np.ndarray, discounts: np.ndarray | float) -> None:
         n = len(obs)
+        discounts = np.broadcast_to(np.asarray(discounts, dtype=np.float32), (n,))
         if n > self.capacity:  # keep the newest
-            obs, actions, rewards, next_obs, dones = (x[-self.capacity:] for x in (obs, actions, rewards,
-                                                                                   next_obs, dones))
+            obs, actions, rewards, next_obs, dones, discounts = (
+                x[-self.capacity:] for x in (obs, actions, rewards, next_obs, dones, discounts))
             n = self.capacity
         idx = (self.pos + np.arange(n)) % self.capacity
         self.obs[idx] = obs
@@ -211,12 +217,14 @@ class ReplayBuffer:
         self.actions[idx] = actions
         self.rewards[idx] = rewards
         self.dones[idx] = dones
+        self.discounts[idx] = discounts
         self.pos = int((self.pos + n) % self.capacity)
         self.size = min(self.size + n, self.capacity)
 
     def sample(self, batch_size: int, rng: np.random.Generator) -> tuple[np.ndarray, ...]:
+        """``(obs, actions, rewards, next_obs, dones, discounts)`` of ``batch_size`` rows drawn uniformly."""
         i = rng.integers(0, self.size, size=batch_size)
-        return self.obs[i], self.actions[i], self.rewards[i], self.next_obs[i], self.dones[i]
+        return self.obs[i], self.actions[i], self.rewards[i], self.next_obs[i], self.dones[i], self.discounts[i]
 
 
 # ---------------------------------------------------------------------------------------------- learner
@@ -245,6 +253,10 @@ class SACD:
             self._actor, self._qf, self._qf_target = (compiled(m) for m in (self.actor, self.qf, self.qf_target))
         self.env_steps = 0  # aircraft transitions collected
         self.updates = 0
+        self._nstep: NStepReturns | None = None  # n_step > 1: the pending returns of the stepper being collected
+        self._nstep_of: FleetStepper | None = None
+        if args.n_step < 1:
+            raise ValueError(f"n_step must be >= 1, got {args.n_step}")
         self.reset_optimizers()
         self._sync_targets()
 
@@ -288,7 +300,7 @@ class SACD:
         for _ in range(a.num_steps):
             sb = stepper.step(self.sample_actions(stepper.obs))
             if len(sb.slots):
-                self.buffer.add(sb.obs, sb.actions, sb.reward, sb.next_obs, sb.done)
+                self._store(stepper, sb)
                 self.env_steps += len(sb.slots)
             if self.buffer.size >= max(a.learning_starts, a.batch_size):
                 for _ in range(a.updates_per_step):
@@ -299,18 +311,32 @@ class SACD:
         out["losses/alpha"] = self.alpha
         return out
 
+    def _store(self, stepper: FleetStepper, sb: StepBatch) -> None:
+        """One decision step's transitions into the replay buffer, as n-step ones when ``n_step > 1``."""
+        a = self.args
+        if a.n_step == 1:
+            self.buffer.add(sb.obs, sb.actions, sb.reward, sb.next_obs, sb.done, a.gamma)
+            return
+        if self._nstep_of is not stepper:  # a new task's stepper: the old one's pending returns are dropped
+            self._nstep = NStepReturns(a.n_step, a.gamma, stepper.n_slots, sb.obs.shape[1])
+            self._nstep_of = stepper
+        t = self._nstep.push(sb)
+        if len(t.actions):
+            self.buffer.add(t.obs, t.actions, t.returns, t.next_obs, t.done, t.discount)
+
     def update(self) -> dict[str, float]:
         """One gradient step of the critics, the actor and the temperature on a replay batch."""
         a = self.args
-        obs, act, rew, nxt, done = (torch.as_tensor(x, device=self.device)
-                                    for x in self.buffer.sample(a.batch_size, self.rng))
+        obs, act, rew, nxt, done, disc = (torch.as_tensor(x, device=self.device)
+                                          for x in self.buffer.sample(a.batch_size, self.rng))
         alpha = self.log_alpha.exp().detach()
         with torch.no_grad():
             p_next, logp_next = self._actor(nxt)
             q_next_both = self._qf_target(nxt)
             q_next = torch.min(q_next_both[0], q_next_both[1])
             v_next = (p_next * (q_next - alpha * logp_next)).sum(dim=1)
-            target = rew + a.gamma * (1.0 - done) * v_next
+            # one-step rows bootstrap with γ itself (the same float arithmetic as before n-step returns existed)
+            target = rew + (a.gamma if a.n_step == 1 else disc) * (1.0 - done) * v_next
         q1_all, q2_all = self._qf(obs).unbind(0)
         q1 = q1_all.gather(1, act[:, None]).squeeze(1)
         q2 = q2_all.gather(1, act[:, None]).squeeze(1)

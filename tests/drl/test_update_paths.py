@@ -122,7 +122,7 @@ def test_compiled_sacd_update_is_the_eager_update() -> None:
     learners = [SACD(Args(**{**TINY_SACD, "buffer_size": 500, "compile": c}), seed=0) for c in (False, True)]
     for lr in learners:
         lr.buffer.add(x.numpy(), np.arange(len(x)) % 7, np.linspace(0, 1, len(x), dtype=np.float32),
-                      x.roll(1, 0).numpy(), (np.arange(len(x)) % 9 == 0).astype(np.float32))
+                      x.roll(1, 0).numpy(), (np.arange(len(x)) % 9 == 0).astype(np.float32), 0.99)
     assert learners[1]._qf is not learners[1].qf and learners[0]._qf is learners[0].qf
     for _ in range(3):
         eager, comp = (lr.update() for lr in learners)
