@@ -42,8 +42,7 @@ class NStepReturns:
         if n < 1:
             raise ValueError(f"n_step must be >= 1, got {n}")
         self.n = n
-        self.gamma = float(gamma)
-        self.powers = self.gamma ** np.arange(n + 1)  # γ^0 … γ^n, float64
+        self.powers = float(gamma) ** np.arange(n + 1)  # γ^0 … γ^n, float64
         self.obs = np.zeros((n_slots, n, obs_dim), dtype=np.float32)
         self.actions = np.zeros((n_slots, n), dtype=np.int64)
         self.returns = np.zeros((n_slots, n), dtype=np.float64)

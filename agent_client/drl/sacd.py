@@ -335,8 +335,7 @@ class SACD:
             q_next_both = self._qf_target(nxt)
             q_next = torch.min(q_next_both[0], q_next_both[1])
             v_next = (p_next * (q_next - alpha * logp_next)).sum(dim=1)
-            # one-step rows bootstrap with γ itself (the same float arithmetic as before n-step returns existed)
-            target = rew + (a.gamma if a.n_step == 1 else disc) * (1.0 - done) * v_next
+            target = rew + disc * (1.0 - done) * v_next  # disc: γ^m of the row (γ itself for one-step rows)
         q1_all, q2_all = self._qf(obs).unbind(0)
         q1 = q1_all.gather(1, act[:, None]).squeeze(1)
         q2 = q2_all.gather(1, act[:, None]).squeeze(1)
