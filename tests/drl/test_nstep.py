@@ -91,7 +91,7 @@ def test_refuses_a_nonpositive_n() -> None:
         NStepReturns(0, GAMMA, 4, 128)
 
 
-def test_the_learner_stores_n_step_rows_and_bootstraps_with_their_discount() -> None:
+def test_the_learner_stores_n_step_rows_with_their_discount() -> None:
     from agent_client.drl.sacd import SACD, Args
 
     st = stepper(episodes=2)
@@ -109,3 +109,22 @@ def test_the_learner_stores_n_step_rows_and_bootstraps_with_their_discount() -> 
     np.testing.assert_allclose(one.buffer.discounts[:one.buffer.size], 0.99, rtol=1e-6)
     with pytest.raises(ValueError, match="n_step must be >= 1"):
         SACD(Args(**{**TINY_SACD, "n_step": 0}), seed=0)
+
+
+def test_the_target_bootstraps_with_each_row_s_discount() -> None:
+    import torch
+
+    from agent_client.drl.sacd import SACD, Args
+
+    st = stepper(episodes=1)
+    x = st.obs[:1].repeat(64, axis=0)  # one row, many times: every sampled batch is that row
+    losses = {}
+    for disc in (0.0, 0.99):
+        lr = SACD(Args(**{**TINY_SACD, "learning_starts": 1}), seed=0)
+        lr.buffer.add(x, np.full(64, 3), np.full(64, 0.25, np.float32), x, np.zeros(64, np.float32), disc)
+        with torch.no_grad():
+            q1 = float(lr.qf(torch.as_tensor(x[:1]))[0, 0, 3])
+        losses[disc] = lr.update()["losses/qf1_loss"]
+        if disc == 0.0:  # no bootstrap: the target is the row's return alone
+            assert losses[disc] == pytest.approx((q1 - 0.25) ** 2, rel=1e-5)
+    assert losses[0.99] != pytest.approx(losses[0.0], rel=1e-3)
