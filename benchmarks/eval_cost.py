@@ -22,7 +22,11 @@ git ``REF`` the same way (``git archive``, alternating with the current code).
 (``GreedyPolicy.multiply_adds``) and times a 4,096 × 256 by 256 × 256 matrix product on this core: the
 **floor** is what a day would cost if the network ran at that product's rate and nothing else changed
 (``network_floor_us_per_row``; ``floor_ratio_per_aircraft_step`` against the first agent's cost per
-aircraft-step), the bound below which no kernel work on this network brings acting.
+aircraft-step), the bound below which no kernel work on this network brings acting. The product is timed on
+each kernel path torch offers here (``benchmarks.workers.MATMUL_PATHS``: float32 through MKL, float32 through
+oneDNN, bfloat16 through oneDNN); ``matmul_gflops`` is the first (what ``a @ b`` runs), the ``*_by_path``
+figures give the floor at each, and ``parity_gflops`` is the rate the forward pass would need for a day to cost
+no more per aircraft-step than the first agent's (``null`` when even a free forward pass would not).
 
 ``--profile AGENT`` runs one chunk of that agent under cProfile in this process instead and prints the
 top functions by cumulative time (to stderr) before the JSON line.
@@ -153,17 +157,35 @@ def _median(values: list[Any]) -> Any:
     return round(statistics.median(values), 3)
 
 
-def _floor_us_per_aircraft_step(rs: list[dict[str, Any]], gflops: float) -> float | None:
+def _outside_us_per_aircraft_step(r: dict[str, Any]) -> float:
+    """A repeat's measured cost per aircraft-step outside the forward pass (simulator, observations, the rest)."""
+    forward_s = sum(r["stages_us_per_row"].values()) * r["forward_rows_per_day"] / 1e6
+    return 1e6 * (r["cpu_s_per_day"] - forward_s) / r["aircraft_steps_per_day"]
+
+
+def _forward_flop_per_aircraft_step(r: dict[str, Any]) -> float:
+    return 2 * r["multiply_adds_per_row"] * r["forward_rows_per_day"] / r["aircraft_steps_per_day"]
+
+
+def _floor_us_per_aircraft_step(rs: list[dict[str, Any]], gflops: float | None) -> float | None:
     """Median over repeats of a day's cost per aircraft-step with the network at the matrix-product rate
     ``gflops``: the measured cost outside the forward pass plus the forward pass's multiply-adds at that rate."""
-    floors = []
+    if gflops is None or any("multiply_adds_per_row" not in r for r in rs):
+        return None
+    return statistics.median(_outside_us_per_aircraft_step(r) + _forward_flop_per_aircraft_step(r) / (gflops * 1e3)
+                             for r in rs)
+
+
+def _parity_gflops(rs: list[dict[str, Any]], ref_us: float) -> float | None:
+    """The matrix-product rate [GFLOP/s] at which the forward pass would bring a day to ``ref_us`` per
+    aircraft-step (median over repeats); ``None`` when the cost outside the forward pass alone exceeds it."""
+    rates = []
     for r in rs:
-        if "multiply_adds_per_row" not in r:
+        room_us = ref_us - _outside_us_per_aircraft_step(r)
+        if room_us <= 0:
             return None
-        forward_s = sum(r["stages_us_per_row"].values()) * r["forward_rows_per_day"] / 1e6
-        floor_s = 2 * r["multiply_adds_per_row"] * r["forward_rows_per_day"] / (gflops * 1e9)
-        floors.append(1e6 * (r["cpu_s_per_day"] - forward_s + floor_s) / r["aircraft_steps_per_day"])
-    return statistics.median(floors)
+        rates.append(_forward_flop_per_aircraft_step(r) / room_us / 1e3)
+    return statistics.median(rates)
 
 
 def main() -> None:
@@ -206,9 +228,10 @@ def main() -> None:
                 for agent in agents:
                     runs[tree, agent].append(_run_worker(agent, a, path))
     if a.stages:
-        from benchmarks.workers import matmul_gflops
+        from benchmarks.workers import matmul_rates
 
-        gflops = result["matmul_gflops"] = round(matmul_gflops(), 1)
+        rates = result["matmul_gflops_by_path"] = matmul_rates()
+        gflops = result["matmul_gflops"] = rates["aten"]
     for tree in trees:
         target = result if tree == "current" else result.setdefault("baseline", {})
         for agent in agents:
@@ -227,6 +250,14 @@ def main() -> None:
                 target[g]["floor_us_per_aircraft_step"] = round(floor, 3)
                 ratios = target.setdefault("floor_ratio_per_aircraft_step", {})
                 ratios[g] = round(floor / ref["us_per_aircraft_step"], 3)
+                by_path = target.setdefault("floor_ratio_per_aircraft_step_by_path", {})
+                for path, rate in rates.items():
+                    f = _floor_us_per_aircraft_step(runs[tree, g], rate)
+                    by_path.setdefault(path, {})[g] = None if f is None else round(f / ref["us_per_aircraft_step"], 3)
+                parity = _parity_gflops(runs[tree, g], ref["us_per_aircraft_step"])
+                target[g]["outside_forward_us_per_aircraft_step"] = round(
+                    statistics.median(_outside_us_per_aircraft_step(r) for r in runs[tree, g]), 3)
+                target[g]["parity_gflops"] = None if parity is None else round(parity, 1)
     result["loadavg_before_after"] = [round(load0[0], 2), round(os.getloadavg()[0], 2)]
     print(json.dumps(result))
 

@@ -2,6 +2,7 @@
 
     PYTHONPATH=. python benchmarks/learner_throughput.py [--task T5] [--episodes 4] [--seconds 4] [--repeat 3]
                                                          [--baseline GIT_REF] [--compile [sacd|ppo|both]]
+                                                         [--autocast]
 
 Prints ONE JSON line. One torch thread, default networks and hyper-parameters (``sacd.Args``, ``ppo.Args``),
 the task's traffic on ``--episodes`` episodes stepped together (``FleetStepper``), timed after the first
@@ -19,6 +20,9 @@ departures (``--warmup`` decision steps; T5 at 4 episodes then has ~290 aircraft
 backward, as torch's FLOP counter counts them (eager code only); with ``matmul_gflops``, this core's rate on a
 4,096 × 256 by 256 × 256 product (measured by the parent), they give ``*_floor_updates_per_s``, the rate if
 every FLOP ran at that product's speed, and ``*_fraction_of_matmul_rate``, how near the measured rate is.
+``matmul_gflops_by_path`` times the product on each kernel path torch offers here (``benchmarks.workers.
+MATMUL_PATHS``: float32 through MKL, which ``matmul_gflops`` is, float32 through oneDNN, bfloat16 through oneDNN)
+and ``*_floor_updates_per_s_by_path`` gives the floor at each.
 
 The machine this runs on is shared and noisy, so ``--baseline REF`` measures the code of git ``REF``
 (``git archive`` into a temporary folder) the same way, alternating baseline and current in fresh
@@ -29,7 +33,9 @@ the rate an idle core gives, much less sensitive to other jobs on the machine th
 ``--compile [sacd|ppo|both]`` sets the learners' ``compile`` hyper-parameter (``torch.compile`` of the update
 step's networks) for the current code only (the baseline runs as it is); the compiling is done by untimed
 warm-up calls and reported as ``sacd_compile_s`` / ``ppo_compile_s`` (wall seconds: it runs in compiler
-subprocesses too, and a warm inductor cache from an earlier run shortens it).
+subprocesses too, and a warm inductor cache from an earlier run shortens it). ``--autocast`` runs the current
+code's updates under bfloat16 autocast (``torch.autocast("cpu", dtype=torch.bfloat16)``; collection untouched):
+what lower precision would buy, measured, not a setting of the learners (it changes their numbers).
 """
 
 from __future__ import annotations
@@ -62,8 +68,11 @@ def _timed(fn: Any, seconds: float, min_calls: int = 3) -> tuple[int, float]:
 
 
 def measure(task: str, episodes: int, warmup: int, seconds: float, seed: int,
-            compile_nets: str | None = None) -> dict[str, float]:
-    """One measurement of the code that ``agent_client`` resolves to in this process."""
+            compile_nets: str | None = None, autocast: bool = False) -> dict[str, float]:
+    """One measurement of the code that ``agent_client`` resolves to in this process (``autocast``: every update
+    under ``torch.autocast("cpu", dtype=torch.bfloat16)``)."""
+    import contextlib
+
     import numpy as np
     import torch
     from torch.utils.flop_counter import FlopCounterMode
@@ -78,6 +87,9 @@ def measure(task: str, episodes: int, warmup: int, seconds: float, seed: int,
 
     torch.set_num_threads(1)
     cfg = task_config(task)
+
+    def precision() -> Any:
+        return torch.autocast("cpu", dtype=torch.bfloat16) if autocast else contextlib.nullcontext()
 
     def fresh_stepper() -> FleetStepper:
         st = FleetStepper(cfg, seed=seed, days=range(40), n_episodes=episodes, rng=np.random.default_rng(seed))
@@ -99,21 +111,30 @@ def measure(task: str, episodes: int, warmup: int, seconds: float, seed: int,
     _, dt = _timed(lambda: sacd.iterate(st), seconds)
     out["sacd_collect_env_steps_per_s"] = (sacd.env_steps - e0) / dt
     t0 = time.perf_counter()
-    sacd.update()  # warm-up (with --compile: the compiling)
+
+    def sacd_update() -> None:
+        with precision():
+            sacd.update()
+
+    sacd_update()  # warm-up (with --compile: the compiling)
     if sacd_extra:
-        sacd.update()
+        sacd_update()
         out["sacd_compile_s"] = time.perf_counter() - t0
-    n, dt = _timed(sacd.update, seconds)
+    n, dt = _timed(sacd_update, seconds)
     out["sacd_updates_per_s"] = n / dt
     if not sacd_extra:  # the arithmetic of one update, forward and backward (torch's own FLOP counter)
         with FlopCounterMode(display=False) as flops:
-            sacd.update()
+            sacd_update()
         out["sacd_update_gflop"] = flops.get_total_flops() / 1e9
 
     # ---- D2MAV-A: rollout without the update, then the update on one rollout
     ppo = PPO(PPOArgs(**ppo_extra), seed=seed)
     captured: dict[str, Any] = {}
-    real_update = ppo.update
+    eager_update = ppo.update
+
+    def real_update(*batch: Any) -> dict[str, float]:
+        with precision():
+            return eager_update(*batch)
 
     def capture(*batch: Any) -> dict[str, float]:
         captured["batch"] = batch
@@ -156,13 +177,15 @@ def checkout_tree(ref: str, dest: Path) -> tuple[Path, str]:
     return dest, f"{ref} ({commit})"
 
 
-def _run_worker(pythonpath: Path, a: argparse.Namespace, compile_nets: str | None = None) -> dict[str, float]:
+def _run_worker(pythonpath: Path, a: argparse.Namespace, compile_nets: str | None = None,
+                autocast: bool = False) -> dict[str, float]:
     # imported here, in the parent only: a worker runs with a baseline tree first on its path, which may predate it
     from benchmarks.workers import run_json_worker
 
     argv = ["--worker", "--task", a.task, "--episodes", str(a.episodes), "--warmup", str(a.warmup),
             "--seconds", str(a.seconds), "--seed", str(a.seed)]
     argv += ["--cpu-time"] * a.cpu_time + (["--compile", compile_nets] if compile_nets else [])
+    argv += ["--autocast"] * autocast
     return run_json_worker(__file__, argv, pythonpath, str(pythonpath))
 
 
@@ -181,18 +204,21 @@ def main() -> None:
     p.add_argument("--compile", nargs="?", const="both", choices=("sacd", "ppo", "both"),
                    help="torch.compile the update step's networks (hyper-parameter compile=true) of the current "
                         "code, for SACD-A, D2MAV-A or both (default both)")
+    p.add_argument("--autocast", action="store_true",
+                   help="run the current code's updates under bfloat16 autocast (torch.autocast on the CPU): other "
+                        "numbers than the learners compute, so a measurement, not a setting of theirs")
     p.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     a = p.parse_args()
     if a.worker:
         global CLOCK
         CLOCK = time.process_time if a.cpu_time else time.perf_counter
-        print(json.dumps(measure(a.task, a.episodes, a.warmup, a.seconds, a.seed, a.compile)))
+        print(json.dumps(measure(a.task, a.episodes, a.warmup, a.seconds, a.seed, a.compile, a.autocast)))
         return
 
     load0 = os.getloadavg()
     result: dict[str, Any] = {"task": a.task, "episodes": a.episodes, "seconds": a.seconds, "repeat": a.repeat,
                               "torch_threads": 1, "clock": "process_time" if a.cpu_time else "wall",
-                              "compile": a.compile}
+                              "compile": a.compile, "autocast_bf16": a.autocast}
     with tempfile.TemporaryDirectory() as tmp:
         trees = {"current": ROOT}
         if a.baseline:
@@ -201,10 +227,13 @@ def main() -> None:
         runs: dict[str, list[dict[str, float]]] = {k: [] for k in trees}
         for _ in range(a.repeat):
             for name, tree in trees.items():
-                runs[name].append(_run_worker(tree, a, compile_nets=a.compile if name == "current" else None))
-    from benchmarks.workers import matmul_gflops
+                current = name == "current"
+                runs[name].append(_run_worker(tree, a, compile_nets=a.compile if current else None,
+                                              autocast=a.autocast and current))
+    from benchmarks.workers import matmul_rates
 
-    rate = result["matmul_gflops"] = round(matmul_gflops(), 1)
+    rates = result["matmul_gflops_by_path"] = matmul_rates()
+    rate = result["matmul_gflops"] = rates["aten"]
     for name, rs in runs.items():
         med = {k: statistics.median(r[k] for r in rs) for k in rs[0]}
         target = result if name == "current" else result.setdefault("baseline", {})
@@ -215,6 +244,8 @@ def main() -> None:
             if gflop in med:
                 target[f"{algo}_floor_updates_per_s"] = round(rate / med[gflop], 1)
                 target[f"{algo}_fraction_of_matmul_rate"] = round(med[per_s] * med[gflop] / rate, 3)
+                target[f"{algo}_floor_updates_per_s_by_path"] = {
+                    path: None if r is None else round(r / med[gflop], 1) for path, r in rates.items()}
         target["range"] = {k: [round(min(r[k] for r in rs), 1), round(max(r[k] for r in rs), 1)] for k in KEYS}
     if a.baseline:
         result["speedup"] = {k: round(result[k] / result["baseline"][k], 2) for k in KEYS}

@@ -23,16 +23,49 @@ def run_json_worker(script: str | Path, argv: list[str], pythonpath: Path, what:
     return json.loads(res.stdout.strip().splitlines()[-1])
 
 
-def matmul_gflops(seconds: float = 1.0) -> float:
-    """This core's float32 rate [GFLOP/s] on a 4,096 × 256 by 256 × 256 matrix product (torch, one thread): the
-    best rate the networks' dense layers can reach here, what the benchmarks' arithmetic floors divide by."""
+MATMUL_PATHS = ("aten", "onednn", "onednn-bf16")
+"""The kernels a dense layer's product can run on here: ``aten`` is what torch runs for ``a @ b`` in float32 (MKL's
+SGEMM in this build), ``onednn`` the same float32 product through oneDNN (``torch.ops.mkldnn._linear_pointwise``,
+the op inductor's CPU fusions call), ``onednn-bf16`` the product of bfloat16 copies (torch sends bfloat16 products to
+oneDNN; float32 accumulation, 8-bit mantissas in)."""
+
+
+def matmul_gflops(seconds: float = 1.0, path: str = "aten") -> float | None:
+    """This core's rate [GFLOP/s] on a 4,096 × 256 by 256 × 256 matrix product (torch, one thread) on one of
+    :data:`MATMUL_PATHS`: what the benchmarks' arithmetic floors divide by. ``None`` when this torch has no such
+    kernel (a build without oneDNN)."""
     import torch
 
+    if path not in MATMUL_PATHS:
+        raise ValueError(f"unknown matrix-product path {path!r}; expected one of {', '.join(MATMUL_PATHS)}")
     torch.set_num_threads(1)
     a, b = torch.randn(4096, 256), torch.randn(256, 256)
-    a @ b
+    if path == "aten":
+        def product() -> Any:
+            return a @ b
+    elif path == "onednn":
+        if not torch.backends.mkldnn.is_available() or not hasattr(torch.ops.mkldnn, "_linear_pointwise"):
+            return None
+        w = b.t().contiguous()  # linear's (out, in) weight: a @ b = a @ wᵀ
+
+        def product() -> Any:
+            return torch.ops.mkldnn._linear_pointwise(a, w, None, "none", [], "")
+    else:
+        if not torch.backends.mkldnn.is_available():
+            return None
+        a, b = a.bfloat16(), b.bfloat16()
+
+        def product() -> Any:
+            return a @ b
+    product()
     n, t0 = 0, time.process_time()
     while time.process_time() - t0 < seconds:
-        a @ b
+        product()
         n += 1
     return 2 * 4096 * 256 * 256 * n / (time.process_time() - t0) / 1e9
+
+
+def matmul_rates(seconds: float = 1.0) -> dict[str, float | None]:
+    """:func:`matmul_gflops` of every path of :data:`MATMUL_PATHS`, rounded to 0.1 GFLOP/s."""
+    rates = {path: matmul_gflops(seconds, path) for path in MATMUL_PATHS}
+    return {path: None if r is None else round(r, 1) for path, r in rates.items()}
