@@ -255,8 +255,8 @@ def main() -> None:
                     f = _floor_us_per_aircraft_step(runs[tree, g], rate)
                     by_path.setdefault(path, {})[g] = None if f is None else round(f / ref["us_per_aircraft_step"], 3)
                 parity = _parity_gflops(runs[tree, g], ref["us_per_aircraft_step"])
-                target[g]["outside_forward_us_per_aircraft_step"] = round(
-                    statistics.median(_outside_us_per_aircraft_step(r) for r in runs[tree, g]), 3)
+                target[g]["outside_forward_us_per_aircraft_step"] = _median(
+                    [_outside_us_per_aircraft_step(r) for r in runs[tree, g]])
                 target[g]["parity_gflops"] = None if parity is None else round(parity, 1)
     result["loadavg_before_after"] = [round(load0[0], 2), round(os.getloadavg()[0], 2)]
     print(json.dumps(result))

@@ -40,20 +40,18 @@ def matmul_gflops(seconds: float = 1.0, path: str = "aten") -> float | None:
         raise ValueError(f"unknown matrix-product path {path!r}; expected one of {', '.join(MATMUL_PATHS)}")
     torch.set_num_threads(1)
     a, b = torch.randn(4096, 256), torch.randn(256, 256)
-    if path == "aten":
-        def product() -> Any:
-            return a @ b
-    elif path == "onednn":
-        if not torch.backends.mkldnn.is_available() or not hasattr(torch.ops.mkldnn, "_linear_pointwise"):
+    if path != "aten" and not torch.backends.mkldnn.is_available():
+        return None
+    if path == "onednn":
+        if not hasattr(torch.ops.mkldnn, "_linear_pointwise"):
             return None
         w = b.t().contiguous()  # linear's (out, in) weight: a @ b = a @ wᵀ
 
         def product() -> Any:
             return torch.ops.mkldnn._linear_pointwise(a, w, None, "none", [], "")
-    else:
-        if not torch.backends.mkldnn.is_available():
-            return None
-        a, b = a.bfloat16(), b.bfloat16()
+    else:  # torch's own product: MKL in float32, oneDNN for bfloat16 operands
+        if path == "onednn-bf16":
+            a, b = a.bfloat16(), b.bfloat16()
 
         def product() -> Any:
             return a @ b
